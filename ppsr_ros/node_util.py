@@ -1,0 +1,65 @@
+"""Small helpers shared by the nodes: the executable's main loop and message <-> array conversions."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import TypeVar
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from ppsr_ros.errors import PpsrError
+
+__all__ = ['run_node', 'stamp_ns', 'time_from_ns']
+
+N = TypeVar('N', bound=Node)
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def time_from_ns(ns: int) -> Time:
+    """Integer nanoseconds as a ``builtin_interfaces/Time``."""
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def run_node(factory: Callable[[], N], args: list[str] | None = None,
+             finished: Callable[[N], bool] | None = None,
+             on_exit: Callable[[N], int] | None = None) -> int:
+    """Own the executor of one node: spin until shutdown (SIGINT/SIGTERM) or ``finished(node)``.
+
+    Args:
+        factory: builds the node (after ``rclpy.init``).
+        args: command-line arguments (ROS arguments included).
+        finished: polled between callbacks; the node stops when it returns True.
+        on_exit: called before the node is destroyed; its return value is the exit code.
+
+    Returns:
+        The process exit code: 0 on a clean stop, 1 when the node could not be built.
+    """
+    rclpy.init(args=args)
+    code = 0
+    node: N | None = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not (finished is not None and finished(node)):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except PpsrError as exc:  # invalid parameters: one line, non-zero exit
+        print(f'error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                code = on_exit(node) or code
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,140 @@
+"""The event-driven simulator node shared by the room and the pen (DESIGN section 3).
+
+The world steps once per accepted action and publishes exactly one observation and one
+ground-truth label for it, both stamped with the action's stamp. Subclasses only say how to build
+the environment and how to turn its observation into a message.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any
+
+import numpy as np
+from ppsr_msgs.msg import Action, GroundTruth
+from ppsr_msgs.srv import Reset
+from rclpy.node import Node
+
+from ppsr_ros.errors import PpsrError
+from ppsr_ros.qos import RELIABLE, SENSOR
+
+__all__ = ['SimNode']
+
+_LOG_THROTTLE_S = 2.0
+
+
+class SimNode(Node):
+    """Base of ``room_sim`` and ``pen_sim``.
+
+    Parameters: ``seed`` (int, 0), ``noise`` (float, world default), ``start_policy``
+    (``'random'`` | ``'fixed'``), ``start_state`` (float[], used by ``'fixed'``), ``frame_id``.
+    """
+
+    #: observation message type and relative topic, set by subclasses
+    obs_type: Any
+    obs_topic: str
+    default_noise: float
+    n_actions: int = 6
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.declare_parameter('seed', 0)
+        self.declare_parameter('noise', self.default_noise)
+        self.declare_parameter('start_policy', 'random')
+        self.declare_parameter('start_state', [0.0])
+        self.declare_parameter('frame_id', name)
+        self._seed = int(self.get_parameter('seed').value)
+        noise = float(self.get_parameter('noise').value)
+        if not np.isfinite(noise) or noise < 0:
+            raise PpsrError(f'parameter noise must be finite and >= 0, got {noise}')
+        self._start_policy = str(self.get_parameter('start_policy').value)
+        if self._start_policy not in ('random', 'fixed'):
+            raise PpsrError(f"parameter start_policy must be 'random' or 'fixed', got {self._start_policy!r}")
+        self._start_state = np.asarray(self.get_parameter('start_state').value, dtype=np.float64)
+        self._frame_id = str(self.get_parameter('frame_id').value)
+        self.env = self.make_env(seed=self._seed, noise=noise)
+        self.counters = {'applied': 0, 'duplicate': 0, 'rejected': 0, 'resets': 0}
+        self.episode = 0
+        self.step = 0
+
+        self._obs_pub = self.create_publisher(self.obs_type, self.obs_topic, SENSOR)
+        self._gt_pub = self.create_publisher(GroundTruth, 'ground_truth', RELIABLE)
+        self.create_subscription(Action, 'action', self._on_action, RELIABLE)
+        self.create_service(Reset, 'reset', self._on_reset)
+        try:
+            self._start(None if self._start_policy == 'random' else self._start_state)
+        except ValueError as exc:
+            raise PpsrError(f'parameter start_state: {exc}') from exc
+        self._publish(self.get_clock().now().to_msg())
+
+    # -- world adapter (subclasses) -------------------------------------------------------------
+    @abstractmethod
+    def make_env(self, *, seed: int, noise: float) -> Any:
+        """Build the one-world environment."""
+
+    @abstractmethod
+    def observation_message(self, header_stamp: Any) -> Any:
+        """The current observation as a message (header filled in by the subclass)."""
+
+    # -- behaviour ------------------------------------------------------------------------------
+    def _start(self, state: np.ndarray | None) -> None:
+        self.env.reset(None if state is None else state[None, :])
+        self.step = 0
+
+    def _publish(self, stamp: Any) -> None:
+        self._obs_pub.publish(self.observation_message(stamp))
+        gt = GroundTruth()
+        gt.header.stamp = stamp
+        gt.header.frame_id = self._frame_id
+        gt.episode = self.episode
+        gt.step = self.step
+        gt.state = [float(v) for v in self.env.poses[0]]
+        gt.collided = bool(self.env.collided[0])
+        self._gt_pub.publish(gt)
+
+    def _reject(self, why: str) -> None:
+        self.counters['rejected'] += 1
+        self.get_logger().warning(
+            f'rejected action: {why} (rejected so far: {self.counters["rejected"]})',
+            throttle_duration_sec=_LOG_THROTTLE_S)
+
+    def _on_action(self, msg: Action) -> None:
+        if msg.episode == self.episode and 1 <= msg.step <= self.step:
+            self.counters['duplicate'] += 1  # at-least-once delivery, exactly-once stepping
+            return
+        if msg.episode != self.episode:
+            self._reject(f'episode {msg.episode}, current episode is {self.episode}')
+            return
+        if msg.step != self.step + 1:
+            self._reject(f'step {msg.step} in episode {msg.episode}, expected {self.step + 1}')
+            return
+        if msg.index >= self.n_actions:
+            self._reject(f'index {msg.index} out of range 0..{self.n_actions - 1}')
+            return
+        self.env.step(np.array([msg.index]))
+        self.step += 1
+        self.counters['applied'] += 1
+        self._publish(msg.header.stamp)
+
+    def _on_reset(self, request: Reset.Request, response: Reset.Response) -> Reset.Response:
+        state = np.asarray(request.state, dtype=np.float64)
+        if state.size == 0:
+            state_or_none = None if self._start_policy == 'random' else self._start_state
+        else:
+            state_or_none = state
+        try:
+            self._start(state_or_none)
+        except ValueError as exc:
+            self.counters['rejected'] += 1
+            response.success = False
+            response.message = f'reset refused: {exc}'
+            response.episode = self.episode
+            self.get_logger().warning(response.message, throttle_duration_sec=_LOG_THROTTLE_S)
+            return response
+        self.episode += 1
+        self.counters['resets'] += 1
+        self._publish(self.get_clock().now().to_msg())
+        response.success = True
+        response.message = f'episode {self.episode} started'
+        response.episode = self.episode
+        return response
