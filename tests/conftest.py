@@ -1,0 +1,134 @@
+"""Test harness for the three tiers (STYLE.md item 11).
+
+* unit tests: plain pytest, no rclpy import;
+* node tests (``@pytest.mark.node``): in-process rclpy, the ``ros_context`` fixture, ``spin_until``
+  with a deadline;
+* topic-level tests (``@pytest.mark.topic``): real executables as subprocesses through the
+  ``processes`` fixture, which always stops them (SIGINT, then SIGTERM, then SIGKILL, each with a
+  deadline), even when the test fails.
+
+DDS stays on loopback, on the run's own domain (set by ``make test``; chosen here otherwise).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, step: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` seconds pass; returns its last value."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return predicate()
+
+
+class Processes:
+    """Starts executables of the venv as separate processes and stops every one of them."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self._log_dir = log_dir
+        self._procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+
+    def start(self, exe: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+        path = BIN / exe if (BIN / exe).exists() else Path(exe)
+        log = self._log_dir / f'{exe.replace("/", "_")}-{len(self._procs)}.log'
+        full_env = dict(os.environ, PYTHONUNBUFFERED='1', **(env or {}))
+        with open(log, 'wb') as out:
+            proc = subprocess.Popen([str(path), *args], stdout=out, stderr=subprocess.STDOUT,
+                                    env=full_env, start_new_session=True)
+        self._procs.append((exe, proc, log))
+        return proc
+
+    def log(self, proc: subprocess.Popen[bytes]) -> str:
+        for _, p, log in self._procs:
+            if p is proc:
+                return log.read_text(errors='replace')
+        raise KeyError(proc)
+
+    @staticmethod
+    def stop(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        """Stop one process: ``sig``, then SIGTERM, then SIGKILL of its group, with deadlines."""
+        if proc.poll() is not None:
+            return proc.returncode
+        for s, t in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            try:
+                os.killpg(proc.pid, s) if s == signal.SIGKILL else proc.send_signal(s)
+            except ProcessLookupError:
+                pass
+            try:
+                return proc.wait(timeout=t)
+            except subprocess.TimeoutExpired:
+                continue
+        return proc.wait(timeout=1.0)
+
+    def stop_all(self) -> None:
+        for _, proc, _ in reversed(self._procs):
+            self.stop(proc, timeout=5.0)
+            try:  # the whole session: children of the process, if any
+                os.killpg(proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+@pytest.fixture
+def processes(tmp_path: Path) -> Iterator[Processes]:
+    procs = Processes(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.stop_all()
+
+
+@pytest.fixture(scope='session')
+def ros_context() -> Iterator[object]:
+    """One rclpy context for the in-process node tests of the session."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def executor(ros_context: object) -> Iterator[object]:
+    """A single-threaded executor on the session context; its nodes are destroyed afterwards."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown(timeout_sec=1.0)
+
+
+def spin_until(executor: object, predicate: Callable[[], bool], timeout: float) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds or the deadline passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=0.02)  # type: ignore[attr-defined]
+    return predicate()
