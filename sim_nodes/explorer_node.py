@@ -29,7 +29,8 @@ class ExplorerNode(Node):
     Parameters: ``episodes`` (10), ``steps`` (20), ``seed`` (0), ``rate`` (actions per second,
     0 = as fast as the simulator answers), ``n_actions`` (6), ``resend_timeout`` (s, 1.0),
     ``wait_for_subscribers`` (start only once ``ground_truth`` has this many subscribers besides the
-    explorer, e.g. 1 for a recorder), ``observation_topic`` (also waited on, '' = none).
+    explorer, e.g. 1 for a recorder), ``observation_topic`` (also waited on, '' = none),
+    ``progress`` (print ``progress k/N`` on stdout after each episode).
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -42,6 +43,8 @@ class ExplorerNode(Node):
         self.declare_parameter('resend_timeout', 1.0)
         self.declare_parameter('wait_for_subscribers', 0)
         self.declare_parameter('observation_topic', '')
+        self.declare_parameter('progress', False)
+        self.progress = bool(self.get_parameter('progress').value)
         self.episodes = int(self.get_parameter('episodes').value)
         self.steps = int(self.get_parameter('steps').value)
         rate = float(self.get_parameter('rate').value)
@@ -139,6 +142,8 @@ class ExplorerNode(Node):
         self._next_at = time.monotonic() + self.period
         if self._step >= self.steps:
             self.done_episodes += 1
+            if self.progress:
+                print(f'progress {self.done_episodes}/{self.episodes}', flush=True)
             if self.done_episodes >= self.episodes:
                 self._state = 'done'
                 self.done = True

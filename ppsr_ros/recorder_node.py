@@ -1,0 +1,148 @@
+"""``recorder``: write the configured topics, as raw CDR bytes, into a rosbag2/MCAP bag.
+
+The hot path takes the serialised message and appends it to the MCAP chunk: nothing is
+deserialised. Topics are subscribed once a publisher appears, with the QoS that matches what the
+publishers offer (best effort for sensor-data publishers, reliable when every publisher is). A
+timer flushes the chunk in progress every ``flush_period`` seconds, so a SIGKILL loses at most that
+much (``ppsr recover`` rebuilds the index and ``metadata.yaml``). On SIGINT/SIGTERM the bag is
+closed and per-topic counts, with any publication-sequence gaps seen, are logged.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from ppsr_ros.bagio import BagWriter, qos_dict
+from ppsr_ros.errors import BagError, PpsrError
+from ppsr_ros.node_util import run_node
+from ppsr_ros.qos import compatible_subscription_qos
+
+__all__ = ['RecorderNode', 'main']
+
+DEFAULT_TOPICS = ['action', 'ground_truth', 'camera/image_raw', 'tactile/pressures', 'belief']
+
+
+class RecorderNode(Node):
+    """The recorder.
+
+    Parameters: ``output`` (bag directory, required, must not exist), ``topics`` (relative names are
+    resolved in the node's namespace; default: every ppsr_ros topic), ``max_file_bytes`` (0 = no
+    split), ``max_file_seconds`` (0 = no split), ``flush_period`` (s, <= 1), ``compression``
+    (``zstd`` | ``lz4`` | ``none``), ``chunk_bytes``, ``file_stem`` (``.mcap`` names, default: the
+    bag directory's name).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        self.declare_parameter('output', '')
+        self.declare_parameter('topics', DEFAULT_TOPICS)
+        self.declare_parameter('max_file_bytes', 0)
+        self.declare_parameter('max_file_seconds', 0.0)
+        self.declare_parameter('flush_period', 0.5)
+        self.declare_parameter('compression', 'zstd')
+        self.declare_parameter('chunk_bytes', 1 << 20)
+        self.declare_parameter('file_stem', '')
+        output = str(self.get_parameter('output').value)
+        if not output:
+            raise PpsrError('parameter output (the bag directory to create) is required')
+        flush = float(self.get_parameter('flush_period').value)
+        if not 0 < flush <= 1.0:
+            raise PpsrError(f'parameter flush_period must be in (0, 1] s, got {flush}')
+        self._wanted = [self.resolve_topic_name(t) for t in self.get_parameter('topics').value]
+        try:
+            self.writer = BagWriter(
+                output,
+                max_file_bytes=int(self.get_parameter('max_file_bytes').value),
+                max_file_seconds=float(self.get_parameter('max_file_seconds').value),
+                chunk_bytes=int(self.get_parameter('chunk_bytes').value),
+                compression=str(self.get_parameter('compression').value),
+                file_stem=str(self.get_parameter('file_stem').value))
+        except BagError as exc:
+            raise PpsrError(str(exc)) from exc
+        self.counts: dict[str, int] = {}
+        self.gaps: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
+        self._single_pub: dict[str, bool] = {}
+        self._subs: dict[str, Any] = {}
+        self.create_timer(0.1, self._discover)
+        self.create_timer(flush, self.writer.flush)
+        self._discover()
+        self.get_logger().info(f'recording {", ".join(self._wanted)} into {output}')
+
+    def _discover(self) -> None:
+        for topic in self._wanted:
+            infos = self.get_publishers_info_by_topic(topic)
+            if topic in self._subs:
+                self._single_pub[topic] = len(infos) == 1
+                continue
+            if not infos:
+                continue
+            types = {i.topic_type for i in infos}
+            if len(types) != 1:
+                self.get_logger().error(f'{topic}: publishers disagree on the type {sorted(types)}; not recorded',
+                                        throttle_duration_sec=5.0)
+                continue
+            msgtype = types.pop()
+            offered = [i.qos_profile for i in infos]
+            qos = compatible_subscription_qos(offered)
+            try:
+                self.writer.add_topic(topic, msgtype, qos=[
+                    qos_dict(q.reliability == ReliabilityPolicy.RELIABLE, q.depth,
+                             q.durability == DurabilityPolicy.TRANSIENT_LOCAL) for q in offered])
+            except BagError as exc:
+                self.get_logger().error(str(exc), throttle_duration_sec=5.0)
+                continue
+            msg_cls = _import_type(msgtype)
+            self.counts[topic] = 0
+            self.gaps[topic] = 0
+            self._single_pub[topic] = len(infos) == 1
+            self._subs[topic] = self.create_subscription(
+                msg_cls, topic, self._callback(topic), qos, raw=True)
+
+    def _callback(self, topic: str) -> Any:
+        write = self.writer.write
+        counts, gaps, last, single = self.counts, self.gaps, self._last_seq, self._single_pub
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            write(topic, time.time_ns(), data)
+            counts[topic] += 1
+            seq = info.get('publication_sequence_number', 0)
+            prev = last.get(topic)
+            if prev is not None and single[topic] and seq > prev + 1:
+                gaps[topic] += seq - prev - 1
+            last[topic] = seq
+
+        return on_message
+
+    def stop(self) -> dict[str, Any]:
+        """Close the bag; returns the per-topic report."""
+        self.writer.close()
+        report = {'bag': str(self.writer.path), 'counts': dict(self.counts), 'gaps': dict(self.gaps)}
+        # printed, not logged: after SIGINT the context (and with it /rosout) is already gone
+        print('recorder stopped: ' + json.dumps(report), flush=True)
+        return report
+
+
+def _import_type(name: str) -> Any:
+    pkg, kind, cls = name.split('/')
+    module = __import__(f'{pkg}.{kind}', fromlist=[cls])
+    return getattr(module, cls)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run ``recorder`` until SIGINT/SIGTERM; closes the bag on the way out."""
+
+    def on_exit(node: RecorderNode) -> int:
+        node.stop()
+        return 0
+
+    return run_node(lambda: RecorderNode(), args, on_exit=on_exit)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,202 @@
+"""From a recorded bag to episodes and fixed-length traces (no rclpy).
+
+Pairing (DESIGN section 3): the simulator stamps the observation and the ground-truth label of a
+step with the stamp of the action that caused it, and the label carries the episode and step. So
+an episode is the run of labels ``(e, 0), (e, 1), ...``; each label pairs with the one observation
+of the same stamp and, for step >= 1, with the one action of the same episode and step.
+
+Traces (paper section V-A): an episode of T actions is cut into the overlapping windows of L
+consecutive steps that fit in it (the suffix algorithm), each window keeping the observation before
+its first action too: ``o_0, (a_1, o_1), ..., (a_L, o_L)``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ppsr_ros.bagio import bag_info, read_messages
+from ppsr_ros.errors import BagError
+
+__all__ = ['WORLD_TOPICS', 'Episode', 'Traces', 'find_topics', 'load_episodes', 'make_traces']
+
+#: the observation topic (relative) and message type of each world
+WORLD_TOPICS = {
+    'room': ('camera/image_raw', 'sensor_msgs/msg/Image'),
+    'pen': ('tactile/pressures', 'ppsr_msgs/msg/TactilePressures'),
+}
+
+
+@dataclass
+class Episode:
+    """One episode: ``T`` actions, ``T + 1`` observations and labels (step 0 first)."""
+
+    episode: int
+    actions: NDArray[np.int64]           # (T,)
+    observations: NDArray[np.float64]    # (T + 1, obs_dim), images as floats in [0, 1]
+    states: NDArray[np.float64]          # (T + 1, state_dim)
+    collided: NDArray[np.bool_]          # (T + 1,)
+    stamps: NDArray[np.int64]            # (T + 1,) header stamps in ns
+
+
+@dataclass
+class Traces:
+    """``N`` fixed-length traces of ``L`` steps."""
+
+    actions: NDArray[np.int64]           # (N, L)
+    observations: NDArray[np.float64]    # (N, L + 1, obs_dim)
+    states: NDArray[np.float64]          # (N, L + 1, state_dim)
+    collided: NDArray[np.bool_]          # (N, L + 1)
+    episode: NDArray[np.int64]           # (N,) source episode
+    start: NDArray[np.int64]             # (N,) step of o_0 within the episode
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+@dataclass
+class LoadReport:
+    """What was dropped while pairing, and why."""
+
+    episodes: int = 0
+    steps: int = 0
+    problems: list[str] = field(default_factory=list)
+
+
+def find_topics(topics: Sequence[str], world: str) -> tuple[str, str, str]:
+    """The bag's (action, ground_truth, observation) topics for ``world``, in any namespace.
+
+    Raises:
+        BagError: listing the topics the bag has when one is missing or ambiguous.
+    """
+    obs_rel, _ = WORLD_TOPICS[world]
+    found = []
+    for rel in ('action', 'ground_truth', obs_rel):
+        hits = [t for t in topics if t == '/' + rel or t.endswith('/' + rel)]
+        if len(hits) != 1:
+            what = 'no' if not hits else 'several'
+            raise BagError(f'{what} {rel!r} topic for the {world} world; the bag has: '
+                           f'{", ".join(sorted(topics)) or "no topics"}')
+        found.append(hits[0])
+    prefixes = {t[: -len(rel)] for t, rel in zip(found, ('action', 'ground_truth', obs_rel))}
+    if len(prefixes) != 1:
+        raise BagError(f'the topics {found} are in different namespaces')
+    return found[0], found[1], found[2]
+
+
+def _stamp(msg: object) -> int:
+    st = msg.header.stamp  # type: ignore[attr-defined]
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def _decode_observation(world: str, msg: object, where: str) -> NDArray[np.float64]:
+    if world == 'room':
+        if msg.encoding != 'rgb8' or msg.height != 10 or msg.width != 10:  # type: ignore[attr-defined]
+            raise BagError(f'{where}: image is {msg.width}x{msg.height} {msg.encoding}, '  # type: ignore[attr-defined]
+                           'expected 10x10 rgb8')
+        return np.frombuffer(bytes(msg.data), dtype=np.uint8).astype(np.float64) / 255.0  # type: ignore[attr-defined]
+    return np.asarray(msg.pressures, dtype=np.float64)  # type: ignore[attr-defined]
+
+
+def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1
+                  ) -> tuple[list[Episode], LoadReport]:
+    """Read the episodes of one or more bags of ``world``.
+
+    Episodes with a gap (a missing step), a label without its observation or an action without its
+    label are cut before the first bad step; shorter than ``min_steps`` actions, they are dropped.
+    Each cut is described in the report.
+
+    Raises:
+        BagError: on an unreadable bag, the wrong world or missing topics, or duplicated labels.
+    """
+    if world not in WORLD_TOPICS:
+        raise BagError(f'unknown world {world!r}; expected one of {sorted(WORLD_TOPICS)}')
+    report = LoadReport()
+    episodes: list[Episode] = []
+    for bag_index, path in enumerate(paths):
+        info = bag_info(path)
+        other = 'pen' if world == 'room' else 'room'
+        if any(t.endswith('/' + WORLD_TOPICS[other][0]) for t in info.topics) and not any(
+                t.endswith('/' + WORLD_TOPICS[world][0]) for t in info.topics):
+            raise BagError(f'{path}: a bag of the {other} world, not of the {world} world')
+        action_t, gt_t, obs_t = find_topics(list(info.topics), world)
+        labels: dict[tuple[int, int], tuple[int, NDArray[np.float64], bool]] = {}
+        observations: dict[int, NDArray[np.float64]] = {}
+        actions: dict[tuple[int, int], int] = {}
+        for topic, _, _, msg in read_messages(path, [action_t, gt_t, obs_t]):
+            if topic == gt_t:
+                key = (int(msg.episode), int(msg.step))
+                if key in labels:
+                    raise BagError(f'{path}: label for episode {key[0]} step {key[1]} appears twice')
+                labels[key] = (_stamp(msg), np.asarray(msg.state, dtype=np.float64), bool(msg.collided))
+            elif topic == obs_t:
+                observations[_stamp(msg)] = _decode_observation(world, msg, f'{path}: {topic}')
+            else:
+                actions[(int(msg.episode), int(msg.step))] = int(msg.index)
+        by_episode: dict[int, list[int]] = {}
+        for e, s in labels:
+            by_episode.setdefault(e, []).append(s)
+        for e in sorted(by_episode):
+            steps = sorted(by_episode[e])
+            good = 0
+            problem = ''
+            for expected, s in enumerate(steps):
+                if s != expected:
+                    problem = f'gap: step {expected} missing'
+                    break
+                stamp = labels[(e, s)][0]
+                if stamp not in observations:
+                    problem = f'step {s}: no observation with the label\'s stamp'
+                    break
+                if s > 0 and (e, s) not in actions:
+                    problem = f'step {s}: no action'
+                    break
+                good = s + 1
+            if problem:
+                report.problems.append(f'{path}: episode {e}: {problem}; kept {max(good - 1, 0)} steps')
+            if good - 1 < min_steps:
+                continue
+            keys = [(e, s) for s in range(good)]
+            episodes.append(Episode(
+                episode=e + bag_index * 1_000_000_000,
+                actions=np.array([actions[k] for k in keys[1:]], dtype=np.int64),
+                observations=np.stack([observations[labels[k][0]] for k in keys]),
+                states=np.stack([labels[k][1] for k in keys]),
+                collided=np.array([labels[k][2] for k in keys]),
+                stamps=np.array([labels[k][0] for k in keys], dtype=np.int64)))
+            report.episodes += 1
+            report.steps += good - 1
+    if not episodes:
+        raise BagError(f'no usable episodes of at least {min_steps} steps in {", ".join(map(str, paths))}'
+                       + (f' ({report.problems[0]})' if report.problems else ''))
+    return episodes, report
+
+
+def make_traces(episodes: Sequence[Episode], length: int, *, stride: int = 1) -> Traces:
+    """Cut episodes into overlapping windows of ``length`` steps (suffix algorithm).
+
+    Raises:
+        ValueError: when no episode is long enough.
+    """
+    if length < 1 or stride < 1:
+        raise ValueError(f'length and stride must be >= 1, got {length}, {stride}')
+    parts: dict[str, list[NDArray]] = {k: [] for k in ('a', 'o', 's', 'c', 'e', 't')}
+    for ep in episodes:
+        T = len(ep.actions)
+        starts = np.arange(0, T - length + 1, stride)
+        if starts.size == 0:
+            continue
+        idx = starts[:, None] + np.arange(length + 1)[None, :]
+        parts['a'].append(ep.actions[idx[:, :-1]])
+        parts['o'].append(ep.observations[idx])
+        parts['s'].append(ep.states[idx])
+        parts['c'].append(ep.collided[idx])
+        parts['e'].append(np.full(starts.size, ep.episode, dtype=np.int64))
+        parts['t'].append(starts.astype(np.int64))
+    if not parts['a']:
+        raise ValueError(f'no episode has {length} steps')
+    return Traces(*(np.concatenate(parts[k]) for k in ('a', 'o', 's', 'c', 'e', 't')))
