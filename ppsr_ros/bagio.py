@@ -307,7 +307,7 @@ def read_messages(path: str | os.PathLike[str], topics: Sequence[str] | None = N
     Raises:
         BagError: on an unreadable, truncated or corrupt bag (naming the file).
     """
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
     info = bag_info(path)
     for f in info.files:
@@ -322,10 +322,22 @@ def read_messages(path: str | os.PathLike[str], topics: Sequence[str] | None = N
                     raise BagError(f'{info.path}: undecodable {conn.msgtype} message on {conn.topic} '
                                    f'at {timestamp}: {exc}') from exc
                 yield conn.topic, conn.msgtype, timestamp, msg
-    except AnyReaderError as exc:
-        raise BagError(f'{info.path}: {exc}') from exc
-    except (McapError, struct.error) as exc:
-        raise BagError(f'{info.path}: corrupt MCAP data ({exc})') from exc
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags, mcap and the decompressors raise assorted types on bad data
+        raise BagError(f'{_find_damaged(info)}: corrupt MCAP data ({type(exc).__name__}: {exc})') from exc
+
+
+def _find_damaged(info: BagInfo) -> Path:
+    """The first file of the bag whose records do not all decode (slow; only after an error)."""
+    for name in info.files:
+        try:
+            with open(info.path / name, 'rb') as f:
+                for _ in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                    pass
+        except Exception:  # noqa: BLE001 (any failure marks the file)
+            return info.path / name
+    return info.path
 
 
 # -- recovery -------------------------------------------------------------------------------------
@@ -366,7 +378,7 @@ def recover_bag(path: str | os.PathLike[str]) -> BagInfo:
                         channels[record.id] = record
                     elif isinstance(record, Message):
                         messages.append(record)
-        except (McapError, struct.error, ValueError, EOFError, OSError):
+        except Exception:  # noqa: BLE001 -- any damage (MCAP, zstd/lz4, I/O) ends the readable part
             intact = False  # stop at the first damaged record; what came before is kept
         if not intact:
             _rewrite(file, schemas, channels, messages)

@@ -51,7 +51,8 @@ def _resolve(env: dict[str, str], exe: str) -> Path:
     code = ('import os, sys; from ament_index_python.packages import get_package_prefix; '
             f'p = os.path.join(get_package_prefix("ppsr_ros"), "lib", "ppsr_ros", {exe!r}); '
             'print(p if os.access(p, os.X_OK) else "")')
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=30)
+    out = subprocess.run([sys.executable, '-c', code], env=env, cwd=env['AMENT_PREFIX_PATH'].split(os.pathsep)[0],
+                         capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     return Path(out.stdout.strip())
 
@@ -66,7 +67,7 @@ def test_installed_code_is_imported(workspace: Path) -> None:
     env = _sourced_env(workspace)
     out = subprocess.run([sys.executable, '-c', 'import ppsr_ros, ppsr_msgs.msg; '
                           'print(ppsr_ros.__file__); print(ppsr_msgs.msg.__file__)'],
-                         env=env, capture_output=True, text=True, timeout=30)
+                         env=env, cwd=workspace, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     for line in out.stdout.split():
         assert line.startswith(str(workspace)), line
@@ -77,7 +78,7 @@ def test_tools_run_by_ros2run_resolution(workspace: Path, exe: str) -> None:
     env = _sourced_env(workspace)
     path = _resolve(env, exe)
     assert path.name == exe and path.is_relative_to(workspace / 'ppsr_ros' / 'lib' / 'ppsr_ros')
-    done = subprocess.run([str(path), '--help'], env=env, capture_output=True, text=True, timeout=60)
+    done = subprocess.run([str(path), '--help'], env=env, cwd=workspace, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert 'usage' in done.stdout.lower()
 

@@ -1,0 +1,174 @@
+"""Bags without ROS: bad input, traces against the world's ground truth, the ppsr commands."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+from ppsr_ros.bagio import BagWriter, bag_info, read_messages, recover_bag
+from ppsr_ros.errors import BagError
+from ppsr_ros.interfaces import typestore
+from ppsr_ros.traces import load_episodes, make_traces
+from sim_nodes.pen import PenWorld
+from sim_nodes.room import RoomWorld
+
+ROOM_BAG = REPO / 'bags' / 'room_paper'
+SWAPPED_BAG = REPO / 'bags' / 'room_swapped'
+PEN_BAG = REPO / 'bags' / 'pen'
+
+
+def _gt_bytes(step: int) -> bytes:
+    store = typestore()
+    GroundTruth = store.types['ppsr_msgs/msg/GroundTruth']
+    Header = store.types['std_msgs/msg/Header']
+    Time = store.types['builtin_interfaces/msg/Time']
+    msg = GroundTruth(Header(Time(1, step), 'x'), 0, step, np.array([1.0, 2.0, 3.0]), False)
+    return bytes(store.serialize_cdr(msg, 'ppsr_msgs/msg/GroundTruth'))
+
+
+def _small_bag(path: Path, n: int = 200) -> Path:
+    with BagWriter(path, chunk_bytes=2000) as w:
+        w.add_topic('/t/ground_truth', 'ppsr_msgs/msg/GroundTruth')
+        for i in range(n):
+            w.write('/t/ground_truth', 1_000_000 + i, _gt_bytes(i))
+    return path
+
+
+def test_writer_refuses_an_existing_path(tmp_path: Path) -> None:
+    bag = _small_bag(tmp_path / 'b')
+    before = sorted(p.name for p in bag.iterdir())
+    with pytest.raises(BagError, match='exists; refusing to overwrite'):
+        BagWriter(bag)
+    assert sorted(p.name for p in bag.iterdir()) == before
+
+
+def test_truncated_mcap_names_the_file(tmp_path: Path) -> None:
+    bag = _small_bag(tmp_path / 'b')
+    file = bag / bag_info(bag).files[0]
+    data = file.read_bytes()
+    file.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagError, match=rf'{file.name}: truncated MCAP file'):
+        list(read_messages(bag))
+    # recover keeps what is intact and the bag reads again, the original kept aside
+    info = recover_bag(bag)
+    assert 0 < info.message_count < 200
+    assert (bag / (file.name + '.orig')).is_file()
+    steps = [int(m.step) for _, _, _, m in read_messages(bag)]
+    assert steps == list(range(len(steps)))
+
+
+def test_corrupted_mcap_names_the_file(tmp_path: Path) -> None:
+    bag = _small_bag(tmp_path / 'b')
+    file = bag / bag_info(bag).files[0]
+    data = bytearray(file.read_bytes())
+    data[40:400] = b'\xff' * 360
+    file.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=rf'{file.name}'):
+        list(read_messages(bag))
+    bad_magic = tmp_path / 'c'
+    shutil.copytree(bag, bad_magic)
+    (bad_magic / file.name).write_bytes(b'not an mcap file at all')
+    with pytest.raises(BagError, match='not an MCAP file'):
+        list(read_messages(bad_magic))
+
+
+def test_not_a_bag_and_missing_files(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match='not a bag directory'):
+        bag_info(tmp_path / 'nope')
+    bag = _small_bag(tmp_path / 'b')
+    (bag / bag_info(bag).files[0]).unlink()
+    with pytest.raises(BagError, match='listed in metadata.yaml but missing'):
+        bag_info(bag)
+
+
+def test_bag_without_the_needed_topics_lists_what_it_has(tmp_path: Path) -> None:
+    bag = _small_bag(tmp_path / 'b')
+    with pytest.raises(BagError, match=r"no 'action' topic for the room world; the bag has: /t/ground_truth"):
+        load_episodes([bag], 'room')
+    with pytest.raises(BagError, match='a bag of the pen world, not of the room world'):
+        load_episodes([PEN_BAG], 'room')
+
+
+def test_room_traces_equal_what_the_world_produces() -> None:
+    """Replay each recorded episode from its step-0 label: images and poses must be the bag's."""
+    world = RoomWorld('paper')
+    episodes, report = load_episodes([ROOM_BAG], 'room')
+    assert report.problems == [] and len(episodes) == 250 and report.steps == 5000
+    for ep in episodes[:60]:
+        pose = ep.states[:1]
+        assert np.allclose(world.render(pose).reshape(-1) / 255.0, ep.observations[0])
+        for t, a in enumerate(ep.actions, start=1):
+            pose, bump = world.step(pose, np.array([a]))
+            assert np.allclose(pose, ep.states[t:t + 1], atol=1e-12), (ep.episode, t)
+            assert bump[0] == ep.collided[t]
+            assert np.array_equal(np.rint(ep.observations[t] * 255), world.render(pose).reshape(-1))
+    traces = make_traces(episodes, 7)
+    assert len(traces) == 250 * (20 - 7 + 1)
+    # each window is the episode's own steps: o_t then (a_{t+1}, o_{t+1}) ...
+    ep = episodes[3]
+    k = np.flatnonzero(traces.episode == ep.episode)[5]
+    s = traces.start[k]
+    assert np.array_equal(traces.actions[k], ep.actions[s:s + 7])
+    assert np.array_equal(traces.observations[k], ep.observations[s:s + 8])
+    assert np.array_equal(traces.states[k], ep.states[s:s + 8])
+
+
+def test_swapped_and_pen_bags_match_their_worlds() -> None:
+    world = RoomWorld('swapped')
+    episodes, _ = load_episodes([SWAPPED_BAG], 'room')
+    for ep in episodes[:20]:
+        assert np.array_equal(np.rint(ep.observations * 255), world.render(ep.states).reshape(len(ep.states), -1))
+    pen = PenWorld()
+    episodes, _ = load_episodes([PEN_BAG], 'pen')
+    for ep in episodes[:40]:
+        angle = ep.states[:1, 0]
+        for t, a in enumerate(ep.actions, start=1):
+            angle, _ = pen.step(angle, np.array([a]))
+            assert angle[0] == pytest.approx(ep.states[t, 0], abs=1e-12)
+        # pressures are the noisy readings of the true angle (noise 0.02)
+        resid = ep.observations - pen.pressures(ep.states[:, 0])
+        assert np.abs(resid).max() < 0.15 and 0.01 < resid.std() < 0.03
+
+
+def test_gaps_are_cut_and_reported(tmp_path: Path) -> None:
+    """Drop one label from a copy of the sample bag: that episode is cut at the gap."""
+    from rosbags.highlevel import AnyReader
+
+    src, dst = ROOM_BAG, tmp_path / 'gappy'
+    store = typestore()
+    with AnyReader([src], default_typestore=store) as reader, BagWriter(dst) as writer:
+        for c in reader.connections:
+            writer.add_topic(c.topic, c.msgtype)
+        for conn, t, raw in reader.messages():
+            if conn.topic.endswith('ground_truth'):
+                m = reader.deserialize(raw, conn.msgtype)
+                if m.episode == 5 and m.step == 12:
+                    continue
+            writer.write(conn.topic, t, bytes(raw))
+    episodes, report = load_episodes([dst], 'room')
+    ep5 = next(e for e in episodes if e.episode == 5)
+    assert len(ep5.actions) == 11
+    assert report.problems == [f'{dst}: episode 5: gap: step 12 missing; kept 11 steps']
+
+
+def _ppsr(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', *args], capture_output=True, text=True, timeout=60)
+
+
+def test_ppsr_info_and_errors(tmp_path: Path) -> None:
+    out = _ppsr('info', str(ROOM_BAG))
+    assert out.returncode == 0
+    assert '/room/camera/image_raw' in out.stdout and '5250' in out.stdout
+    bad = _ppsr('info', str(tmp_path / 'missing'))
+    assert bad.returncode != 0 and bad.stderr.count('\n') == 1 and 'missing' in bad.stderr
+    empty = tmp_path / 'empty'
+    empty.mkdir()
+    bad = _ppsr('recover', str(empty))
+    assert bad.returncode != 0 and 'no .mcap files' in bad.stderr
