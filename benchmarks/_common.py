@@ -1,0 +1,38 @@
+"""Shared bits of the benchmark scripts: the machine description and the results file."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent.parent / 'results' / 'benchmarks'
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    cpu = platform.processor()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {'cpu': cpu, 'cores': os.cpu_count(), 'python': platform.python_version(),
+            'platform': platform.platform()}
+
+
+def write(name: str, rows: list[dict[str, Any]]) -> Path:
+    """Write ``results/benchmarks/<name>.json`` and print each row."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = RESULTS / f'{name}.json'
+    out.write_text(json.dumps({'benchmark': name, 'when': time.strftime('%Y-%m-%dT%H:%M:%S'),
+                               'machine': machine(), 'rows': rows}, indent=2) + '\n')
+    for r in rows:
+        print(json.dumps(r))
+    print(f'written {out}')
+    return out

@@ -1,0 +1,61 @@
+"""``ppsr record`` end to end: real nodes, a bag of N episodes; Ctrl-C leaves nothing running."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import BIN, wait_for
+
+from ppsr_ros.bagio import bag_info
+from ppsr_ros.traces import load_episodes
+
+pytestmark = [pytest.mark.topic]
+
+
+def _children_alive(ppid_marker: str) -> list[str]:
+    out = subprocess.run(['ps', '-eo', 'pid,args'], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if ppid_marker in line and 'ps -eo' not in line]
+
+
+def test_record_writes_n_episodes(tmp_path: Path) -> None:
+    out = tmp_path / 'bags' / 'small'
+    done = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--traces', '4', '--steps', '5',
+                           '--out', str(out), '--namespace', '/rec_cmd_pen', '--quiet'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    episodes, report = load_episodes([out], 'pen')
+    assert len(episodes) == 4 and report.steps == 20 and report.problems == []
+    assert not (tmp_path / 'bags' / 'small.partial').exists()
+    again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--traces', '1', '--out', str(out)],
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode != 0 and 'refusing to overwrite' in again.stderr
+    assert bag_info(out).message_count == 4 * 5 * 3 + 4 * 2
+
+
+def test_ctrl_c_stops_everything_and_marks_the_bag_partial(tmp_path: Path) -> None:
+    out = tmp_path / 'interrupted'
+    marker = str(out)
+    proc = subprocess.Popen([str(BIN / 'ppsr'), 'record', '--world', 'room', '--traces', '100000',
+                             '--out', str(out), '--namespace', '/rec_cmd_int', '--quiet'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        partial = tmp_path / 'interrupted.partial'
+        assert wait_for(lambda: any(partial.glob('*.mcap')), 30.0)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert 'interrupted' in err and 'not presented as complete' in err
+    assert not out.exists()
+    info = bag_info(partial)  # closed cleanly: metadata written, readable
+    assert info.message_count > 0
+    assert wait_for(lambda: not _children_alive(marker), 10.0), _children_alive(marker)
