@@ -29,7 +29,7 @@ setup: $(VENV)/.stamp-pkg
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
 
-$(VENV)/.stamp-deps: requirements.txt | $(VPY)
+$(VENV)/.stamp-deps: requirements.txt requirements-core.txt | $(VPY)
 	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
