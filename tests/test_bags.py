@@ -172,3 +172,24 @@ def test_ppsr_info_and_errors(tmp_path: Path) -> None:
     empty.mkdir()
     bad = _ppsr('recover', str(empty))
     assert bad.returncode != 0 and 'no .mcap files' in bad.stderr
+
+
+def test_writer_splits_by_duration_and_both_readers_see_every_file(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    bag = tmp_path / 'split'
+    with BagWriter(bag, max_file_seconds=1.0) as w:
+        w.add_topic('/t/ground_truth', 'ppsr_msgs/msg/GroundTruth')
+        for i in range(50):
+            w.write('/t/ground_truth', 10**9 + i * 100_000_000, _gt_bytes(i))  # 0.1 s apart: 5 s
+    info = bag_info(bag)
+    assert len(info.files) == 5 and info.message_count == 50
+    assert [int(m.step) for _, _, _, m in read_messages(bag)] == list(range(50))
+    total = 0
+    for name in info.files:
+        with open(bag / name, 'rb') as f:
+            summary = make_reader(f).get_summary()
+            assert summary is not None and summary.statistics.message_count == 10
+            assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
+            total += summary.statistics.message_count
+    assert total == 50
