@@ -109,7 +109,7 @@ def main() -> None:
         publisher(float(sys.argv[2]), float(sys.argv[3]))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--rates', type=float, nargs='+', default=[5000, 10000, 20000])
+    parser.add_argument('--rates', type=float, nargs='+', default=[5000, 10000, 20000, 40000, 60000])
     parser.add_argument('--seconds', type=float, default=3.0)
     args = parser.parse_args()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

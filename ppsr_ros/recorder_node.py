@@ -24,6 +24,8 @@ from ppsr_ros.qos import compatible_subscription_qos
 
 __all__ = ['RecorderNode', 'main']
 
+_DRAIN = 256  # messages taken per executor wake-up, at most
+
 DEFAULT_TOPICS = ['action', 'ground_truth', 'camera/image_raw', 'tactile/pressures', 'belief']
 
 
@@ -107,8 +109,9 @@ class RecorderNode(Node):
     def _callback(self, topic: str) -> Any:
         write = self.writer.write
         counts, gaps, last, single = self.counts, self.gaps, self._last_seq, self._single_pub
+        subs = self._subs
 
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
+        def record(data: bytes, info: dict[str, Any]) -> None:
             write(topic, time.time_ns(), data)
             counts[topic] += 1
             seq = info.get('publication_sequence_number', 0)
@@ -116,6 +119,18 @@ class RecorderNode(Node):
             if prev is not None and single[topic] and seq > prev + 1:
                 gaps[topic] += seq - prev - 1
             last[topic] = seq
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            record(data, info)
+            # Drain what else is waiting (bounded) before returning to the executor: one executor
+            # wake-up per message is what limits a Python recorder, not the MCAP writer.
+            sub = subs[topic]
+            with sub.handle:
+                for _ in range(_DRAIN):
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    record(*taken)
 
         return on_message
 
