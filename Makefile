@@ -22,7 +22,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 PYTEST_ARGS ?=
 
-.PHONY: setup test clean-venv
+.PHONY: setup test lint clean-venv
 
 setup: $(VENV)/.stamp-pkg
 
@@ -53,6 +53,9 @@ $(VENV)/.stamp-pkg: $(PKG_SRC) $(VENV)/.stamp-msgs
 test: setup
 	@echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE"
 	$(VPY) -m pytest $(PYTEST_ARGS)
+
+lint: setup
+	$(VENV)/bin/ruff check ppsr_ros sim_nodes benchmarks tests
 
 clean-venv:
 	rm -rf $(VENV) build

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -43,7 +43,7 @@ def msg_dir() -> Path:
     raise FileNotFoundError(f'ppsr_msgs .msg files not found (tried {tried})')
 
 
-@lru_cache(maxsize=None)
+@cache
 def typestore(directory: str | None = None) -> Typestore:
     """A ROS 2 Jazzy typestore with the ppsr_msgs messages registered from their ``.msg`` files.
 

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from ppsr_ros.bagio import bag_info, read_messages
 from ppsr_ros.errors import BagError
 
-__all__ = ['WORLD_TOPICS', 'Episode', 'Traces', 'find_topics', 'load_episodes', 'make_traces']
+__all__ = ['WORLD_TOPICS', 'Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces']
 
 #: the observation topic (relative) and message type of each world
 WORLD_TOPICS = {
@@ -82,7 +82,7 @@ def find_topics(topics: Sequence[str], world: str) -> tuple[str, str, str]:
             raise BagError(f'{what} {rel!r} topic for the {world} world; the bag has: '
                            f'{", ".join(sorted(topics)) or "no topics"}')
         found.append(hits[0])
-    prefixes = {t[: -len(rel)] for t, rel in zip(found, ('action', 'ground_truth', obs_rel))}
+    prefixes = {t[: -len(rel)] for t, rel in zip(found, ("action", "ground_truth", obs_rel), strict=True)}
     if len(prefixes) != 1:
         raise BagError(f'the topics {found} are in different namespaces')
     return found[0], found[1], found[2]

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO
 
 from ppsr_ros.bagio import BagWriter, bag_info, read_messages, recover_bag

@@ -8,7 +8,6 @@ import textwrap
 
 import numpy as np
 import pytest
-
 from conftest import REPO, spin_until
 
 pytestmark = pytest.mark.node

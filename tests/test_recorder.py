@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import spin_until, wait_for
 
 pytestmark = [pytest.mark.topic]
@@ -117,7 +116,7 @@ def test_round_trip_through_two_readers(executor, processes, tmp_path: Path) -> 
         for topic in (f'{NS}/camera/image_raw', f'{NS}/ground_truth', f'{NS}/action'):
             got = readers[topic]
             assert len(got) == len(sent[topic]) == info.topics[topic].count, topic
-            for (msgtype, g), s in zip(got, sent[topic]):
+            for (msgtype, g), s in zip(got, sent[topic], strict=True):
                 assert msgtype == f'{type(s).__module__.split(".")[0]}/msg/{type(s).__name__}'
                 assert (g.header.stamp.sec, g.header.stamp.nanosec) == (s.header.stamp.sec, s.header.stamp.nanosec)
                 if hasattr(s, 'data'):

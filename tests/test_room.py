@@ -59,7 +59,7 @@ def _wall_fraction(image: np.ndarray, colour: str) -> float:
 def test_apparent_height_grows_when_approaching() -> None:
     world = RoomWorld()
     heights = [_wall_fraction(world.render(_pose(40.0, y, np.pi / 2))[0], 'blue') for y in (5, 20, 30, 38, 41)]
-    assert all(b > a for a, b in zip(heights, heights[1:])), heights
+    assert all(b > a for a, b in zip(heights, heights[1:], strict=False)), heights
     rows = [int((world.render(_pose(40.0, y, np.pi / 2))[0][:, 4] == RGB['blue']).all(axis=1).sum())
             for y in (5, 30, 44)]
     assert rows[0] < rows[1] < rows[2] == 10, rows
@@ -99,7 +99,8 @@ def test_moving_into_a_wall_stops_at_the_wall() -> None:
 def _clear_of_walls(xy: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     """Ground truth of the layout: the robot square (half-width MARGIN) overlaps no wall."""
     x, y = xy[:, 0], xy[:, 1]
-    inside = (x >= MARGIN - eps) & (x <= ROOM_SIZE - MARGIN + eps) & (y >= MARGIN - eps) & (y <= ROOM_SIZE - MARGIN + eps)
+    lo, hi = MARGIN - eps, ROOM_SIZE - MARGIN + eps
+    inside = (x >= lo) & (x <= hi) & (y >= lo) & (y <= hi)
     in_obstacle = (x > 17.0 + eps) & (x < 28.0 - eps) & (y > 17.0 + eps) & (y < 28.0 - eps)
     return inside & ~in_obstacle
 

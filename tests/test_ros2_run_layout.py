@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO, spin_until, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.topic]

@@ -6,7 +6,6 @@ import signal
 
 import numpy as np
 import pytest
-
 from conftest import spin_until, wait_for
 
 pytestmark = [pytest.mark.topic]
@@ -77,7 +76,6 @@ def test_explorer_drives_a_sim_in_lockstep(world: str, executor, processes) -> N
 
 
 def test_sim_rejects_bad_actions_and_keeps_serving(executor, processes) -> None:
-    import rclpy
     from ppsr_msgs.msg import Action
     from ppsr_msgs.srv import Reset
     from sensor_msgs.msg import Image
