@@ -33,6 +33,7 @@ __all__ = [
     'BagWriter',
     'TopicInfo',
     'bag_info',
+    'qos_dict',
     'read_messages',
     'recover_bag',
 ]

@@ -110,9 +110,14 @@ class ExplorerNode(Node):
         self._reset.call_async(Reset.Request()).add_done_callback(self._on_reset_done)
 
     def _on_reset_done(self, future: Any) -> None:
-        response = future.result()
+        try:
+            response = future.result()
+        except Exception as exc:  # noqa: BLE001 -- a failed call is retried like a refused one
+            response, why = None, f'{type(exc).__name__}: {exc}'
+        else:
+            why = getattr(response, 'message', 'no response')
         if response is None or not response.success:
-            self.get_logger().error(f'reset failed: {getattr(response, "message", "no response")}')
+            self.get_logger().error(f'reset failed ({why}); retrying', throttle_duration_sec=2.0)
             self._state = 'waiting'
             return
         self._episode = int(response.episode)

@@ -37,7 +37,7 @@ def _make(cls, i: int, t0: int):
     if cls.__name__ == 'Image':
         msg.height = msg.width = 10
         msg.encoding, msg.step = 'rgb8', 30
-        msg.data = bytes((np.arange(300) + i) % 256)
+        msg.data = ((np.arange(300) + i) % 256).astype(np.uint8).tobytes()
     elif cls.__name__ == 'GroundTruth':
         msg.episode, msg.step, msg.state = 1, i, [float(i), 2.0, -0.5]
     else:
