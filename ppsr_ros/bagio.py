@@ -36,6 +36,7 @@ __all__ = [
     'qos_dict',
     'read_messages',
     'recover_bag',
+    'set_custom_data',
 ]
 
 METADATA = 'metadata.yaml'
@@ -63,6 +64,7 @@ class BagInfo:
     start_ns: int
     end_ns: int
     message_count: int
+    custom: dict[str, str] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -211,7 +213,8 @@ class BagWriter:
             self._writer = None
 
 
-def write_metadata(path: Path, topics: dict[str, TopicInfo], files: list[dict[str, Any]]) -> None:
+def write_metadata(path: Path, topics: dict[str, TopicInfo], files: list[dict[str, Any]],
+                   custom: dict[str, str] | None = None) -> None:
     """Write ``metadata.yaml`` (rosbag2 v9) atomically."""
     start = min((f['start'] for f in files if f['message_count']), default=0)
     end = max((f['end'] for f in files if f['message_count']), default=0)
@@ -235,11 +238,22 @@ def write_metadata(path: Path, topics: dict[str, TopicInfo], files: list[dict[st
              'duration': {'nanoseconds': max(0, f['end'] - f['start'])}, 'message_count': f['message_count']}
             for f in files
         ],
-        'custom_data': {'writer': 'ppsr_ros'},
+        'custom_data': {'writer': 'ppsr_ros', **(custom or {})},
         'ros_distro': 'jazzy',
     }
     tmp = path / (METADATA + '.tmp')
     tmp.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False))
+    tmp.replace(path / METADATA)
+
+
+def set_custom_data(path: str | os.PathLike[str], custom: dict[str, str]) -> None:
+    """Add entries to a closed bag's ``custom_data`` (rewrites ``metadata.yaml`` atomically)."""
+    path = Path(path)
+    meta = yaml.safe_load((path / METADATA).read_text())
+    info = meta['rosbag2_bagfile_information']
+    info['custom_data'] = {**(info.get('custom_data') or {}), **{str(k): str(v) for k, v in custom.items()}}
+    tmp = path / (METADATA + '.tmp')
+    tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     tmp.replace(path / METADATA)
 
 
@@ -270,12 +284,13 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
         start = int(info['starting_time']['nanoseconds_since_epoch'])
         duration = int(info['duration']['nanoseconds'])
         count = int(info['message_count'])
+        custom = {str(k): str(v) for k, v in (info.get('custom_data') or {}).items()}
     except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise BagError(f'{meta}: not a rosbag2 metadata file ({type(exc).__name__}: {exc})') from exc
     for f in files:
         if not (path / f).is_file():
             raise BagError(f'{path / f}: listed in {METADATA} but missing')
-    return BagInfo(path, files, topics, start, start + duration, count)
+    return BagInfo(path, files, topics, start, start + duration, count, custom)
 
 
 def _check_mcap(file: Path) -> None:

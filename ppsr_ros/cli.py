@@ -1,4 +1,4 @@
-"""``ppsr``: the command-line tool (record, info, recover).
+"""``ppsr``: the command-line tool (record, train, info, recover).
 
 Every command exits non-zero with a one-line reason on bad arguments or unreadable input.
 """
@@ -142,13 +142,115 @@ def cmd_record(args: argparse.Namespace) -> int:
         print(f'error: nodes failed {failed}; the recording so far is in {partial}; logs in {log_dir}',
               file=sys.stderr)
         return 1
+    from ppsr_ros.bagio import bag_info, set_custom_data
+
+    set_custom_data(partial, {'world': args.world, 'layout': args.layout if args.world == 'room' else '',
+                              'seed': str(args.seed), 'episodes': str(args.traces), 'steps': str(args.steps)})
     partial.rename(out)
     shutil.rmtree(log_dir, ignore_errors=True)
-    from ppsr_ros.bagio import bag_info
 
     info = bag_info(out)
     print(f'recorded {args.traces} episodes x {args.steps} steps into {out} '
           f'({info.message_count} messages, {time.monotonic() - started:.1f} s)')
+    return 0
+
+
+# -- train ----------------------------------------------------------------------------------------
+#: sizes of the paper (sections V-B, V-E) per world
+PRESETS = {
+    'room': {'n_basis': 2000, 'n_obs_centres': 500, 'label_metric': 'room'},
+    'pen': {'n_basis': 342, 'n_obs_centres': 12, 'label_metric': 'pen'},
+}
+
+
+def _detect_world(paths: list[Path]) -> str:
+    from ppsr_ros.bagio import bag_info
+    from ppsr_ros.traces import WORLD_TOPICS
+
+    worlds = set()
+    for p in paths:
+        info = bag_info(p)
+        world = info.custom.get('world') or next(
+            (w for w, (topic, _) in WORLD_TOPICS.items() if any(t.endswith('/' + topic) for t in info.topics)), None)
+        if world is None:
+            raise PpsrError(f'{p}: no observation topic of a known world; the bag has: '
+                            f'{", ".join(sorted(info.topics)) or "no topics"}')
+        worlds.add(world)
+    if len(worlds) != 1:
+        raise PpsrError(f'the bags are of different worlds: {sorted(worlds)}')
+    return worlds.pop()
+
+
+def _file_digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256((path / 'metadata.yaml').read_bytes()).hexdigest()[:16]
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Learn a spectral TPSR or a P-PSR from bags and write the model file."""
+    import numpy as np
+
+    from ppsr_ros.bagio import bag_info
+    from ppsr_ros.learning import PriorPSR, SpectralPSR
+    from ppsr_ros.model import PsrModel
+    from ppsr_ros.traces import load_episodes, make_traces
+
+    started = time.monotonic()
+    out = Path(args.out if args.out.endswith('.npz') else args.out + '.npz')
+    if out.exists() and not args.force:
+        raise PpsrError(f'{out}: exists; refusing to overwrite (use --force)')
+    paths = [Path(b) for b in args.bags]
+    world = args.world or _detect_world(paths)
+    layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
+    preset = PRESETS[world]
+    k = args.k
+    episodes, report = load_episodes(paths, world, min_steps=2 * k + 1)
+    traces = make_traces(episodes, 2 * k + 1)
+    if args.traces and args.traces < len(traces):
+        idx = np.sort(np.random.default_rng(args.seed).choice(len(traces), size=args.traces, replace=False))
+        traces = type(traces)(*(getattr(traces, f)[idx] for f in
+                                ('actions', 'observations', 'states', 'collided', 'episode', 'start')))
+    sizes = {'n_basis': args.basis or preset['n_basis'], 'n_obs_centres': args.obs_centres or preset['n_obs_centres']}
+    common = dict(dim=args.dim, k=k, random_state=args.seed, **sizes)
+    if args.method == 'spectral':
+        est: SpectralPSR = SpectralPSR(**common)
+    else:
+        est = PriorPSR(**common, m=args.m, max_iter=args.iters, label_metric=preset['label_metric'],
+                       weights=tuple(args.weights))
+    stage_started = time.monotonic()
+
+    def progress(stage: str, fraction: float) -> None:
+        if not args.quiet:
+            _progress(int(round(100 * min(fraction, 1.0))), 100, stage_started, f'train {stage:10s}')
+
+    try:
+        est.fit(traces, progress=progress)
+    except ValueError as exc:
+        raise PpsrError(f'cannot learn from {", ".join(map(str, paths))}: {exc}') from exc
+    if not args.quiet:
+        sys.stderr.write('\n')
+    training = {'episodes': len(episodes), 'traces': len(traces), 'steps': report.steps,
+                'dropped': report.problems[:20], 'timings_s': est.timings_,
+                'seconds': time.monotonic() - started}
+    if isinstance(est, PriorPSR):
+        training.update(losses_before=est.losses_before_, losses_after=est.losses_after_, optimizer=est.optimizer_)
+    sources = [{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths]
+    model = PsrModel.from_estimator(est, world=world, sources=sources, training=training,
+                                    layout=layouts.pop() if len(layouts) == 1 else None)
+    written = model.save(out, overwrite=args.force)
+    bw = model.meta['bandwidths']
+    print(f'trained {args.method} (d = {args.dim}) on {len(traces)} traces of {2 * k + 1} steps '
+          f'from {len(episodes)} episodes of {len(paths)} bag(s), world {world}')
+    print(f'  features: {sizes["n_basis"]} basis functions, {sizes["n_obs_centres"]} observation centres; '
+          f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}')
+    if isinstance(est, PriorPSR):
+        for key in est.losses_before_:
+            print(f'  {key:20s} {est.losses_before_[key]:10.4g} -> {est.losses_after_[key]:10.4g}')
+        print(f'  optimiser: {est.optimizer_["iterations"]} iterations, {est.optimizer_["message"]}')
+    print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in est.timings_.items())
+          + f'; total {time.monotonic() - started:.1f} s')
+    print(f'wrote {written} (model id {model.model_id})')
     return 0
 
 
@@ -160,6 +262,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if not path.exists():
         raise PpsrError(f'{path}: no such bag or model')
+    if path.is_file():
+        return _model_info(path)
     info = bag_info(path)
     print(f'bag:       {info.path}')
     print(f'files:     {", ".join(info.files)}')
@@ -167,6 +271,29 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f'messages:  {info.message_count}')
     for t in info.topics.values():
         print(f'  {t.name:40s} {t.type:36s} {t.count:8d}')
+    return 0
+
+
+def _model_info(path: Path) -> int:
+    from ppsr_ros.model import load_model
+
+    model = load_model(path)
+    m = model.meta
+    print(f'model:     {path} (id {model.model_id}, format {m["format_version"]}, ppsr_ros {m["code_version"]})')
+    print(f'method:    {m["method"]}, d = {m["dim"]}, m = {m.get("m")}, k = {m["k"]}')
+    print(f'world:     {m["world"]}{" (" + m["layout"] + " layout)" if m.get("layout") else ""}, '
+          f'{m["obs_dim"]} values per observation, {m["n_actions"]} actions')
+    a = model.arrays
+    print(f'features:  {a["test_centres"].shape[0]} test and {a["hist_centres"].shape[0]} history basis functions, '
+          f'{a["obs_centres"].shape[0]} observation centres')
+    print('bandwidths: ' + ', '.join(f'{k} {v:.4g}' for k, v in m['bandwidths'].items()))
+    t = m['training']
+    bags = ', '.join(src['bag'] for src in m['sources'])
+    print(f'data:      {t["traces"]} traces from {t["episodes"]} episodes of {bags}')
+    if 'losses_after' in t:
+        losses = ', '.join(f'{k} {t["losses_before"][k]:.4g} -> {v:.4g}' for k, v in t['losses_after'].items())
+        print(f'priors:    {losses}')
+    print(f'created:   {m["created"]}, training took {t["seconds"]:.1f} s')
     return 0
 
 
@@ -180,7 +307,8 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='ppsr', description='P-PSR for ROS 2: record, inspect, recover bags.')
+    parser = argparse.ArgumentParser(
+        prog='ppsr', description='P-PSR for ROS 2: record bags, learn models, inspect and recover.')
     sub = parser.add_subparsers(dest='command', required=True)
 
     rec = sub.add_parser('record', help='record random-exploration episodes with the real nodes')
@@ -199,7 +327,26 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument('--quiet', action='store_true', help='no progress bar')
     rec.set_defaults(func=cmd_record)
 
-    info = sub.add_parser('info', help='what is inside a bag')
+    train = sub.add_parser('train', help='learn a spectral TPSR or a P-PSR from bags')
+    train.add_argument('bags', nargs='+', metavar='BAG')
+    train.add_argument('--method', choices=['spectral', 'ppsr'], required=True)
+    train.add_argument('--dim', type=int, default=5, help='state dimension d (default 5)')
+    train.add_argument('--out', required=True, help='model file to write (.npz)')
+    train.add_argument('--world', choices=['room', 'pen'], default=None, help='default: from the bags')
+    train.add_argument('--k', type=int, default=3, help='history/test length; traces have 2k+1 steps (default 3)')
+    train.add_argument('--traces', type=int, default=0, help='use at most this many traces (0 = all)')
+    train.add_argument('--basis', type=int, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
+    train.add_argument('--obs-centres', type=int, default=0, help='observation centres (default 500 room / 12 pen)')
+    train.add_argument('--m', type=int, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
+    train.add_argument('--iters', type=int, default=300, help='P-PSR: L-BFGS iterations (default 300)')
+    train.add_argument('--weights', type=float, nargs=3, default=[1.0, 1.0, 1.0],
+                       metavar=('TC', 'LC1', 'LC2'), help='P-PSR: prior weights (default 1 1 1)')
+    train.add_argument('--seed', type=int, default=0)
+    train.add_argument('--force', action='store_true', help='overwrite an existing model file')
+    train.add_argument('--quiet', action='store_true', help='no progress bar')
+    train.set_defaults(func=cmd_train)
+
+    info = sub.add_parser('info', help='what is inside a bag or a model file')
     info.add_argument('path')
     info.set_defaults(func=cmd_info)
 

@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from ppsr_ros.features import KernelFeatures, observation_weights, split_trace
+from ppsr_ros.features import KernelFeatures, split_trace
 from ppsr_ros.traces import Traces
 
 __all__ = ['BeliefFilter', 'PriorPSR', 'SpectralPSR', 'label_vectors', 'prior_losses']
@@ -177,7 +177,8 @@ class BeliefFilter:
         w = self.weights(np.asarray(obs, dtype=np.float64).ravel())
         v = np.tensordot(w, self.operators[action], axes=1) @ self.belief
         z = float(self.beta_inf @ v)
-        if not (np.isfinite(v).all() and np.isfinite(z)) or z <= 1e-9 * np.linalg.norm(self.beta_inf) * np.linalg.norm(v):
+        finite = np.isfinite(v).all() and np.isfinite(z)
+        if not finite or z <= 1e-9 * np.linalg.norm(self.beta_inf) * np.linalg.norm(v):
             self.resets += 1
             self.reset()
             return False

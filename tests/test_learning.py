@@ -4,21 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import REPO
 from scipy.spatial import cKDTree
 from scipy.stats import spearmanr
-
-from conftest import REPO
 
 from ppsr_ros.learning import BeliefFilter, PriorData, PriorPSR, SpectralPSR, label_vectors, prior_losses
 from ppsr_ros.traces import Traces, load_episodes, make_traces
 
 # -- a small discrete POMDP whose exact predictions are known -------------------------------------
-# 3 hidden states, 2 actions, 3 observations; T[a][s, s'] = P(s' | s, a), O[s', o] = P(o | s').
+# 3 hidden states, 2 actions, 3 observations; T[a][s, s'] = P(s' | s, a), OBS[s', o] = P(o | s').
 T = np.array([
     [[0.80, 0.15, 0.05], [0.10, 0.80, 0.10], [0.05, 0.15, 0.80]],
     [[0.10, 0.80, 0.10], [0.05, 0.10, 0.85], [0.85, 0.05, 0.10]],
 ])
-O = np.array([[0.80, 0.15, 0.05], [0.20, 0.60, 0.20], [0.05, 0.15, 0.80]])
+OBS = np.array([[0.80, 0.15, 0.05], [0.20, 0.60, 0.20], [0.05, 0.15, 0.80]])
 N_ACT, N_OBS = 2, 3
 
 
@@ -37,7 +36,7 @@ def _sample(rng: np.random.Generator, n: int, length: int) -> tuple[np.ndarray, 
     for t in range(length):
         cum_t = np.cumsum(T[acts[:, t], s], axis=1)
         s = (rng.random(n)[:, None] > cum_t).sum(1)
-        obs[:, t] = (rng.random(n)[:, None] > np.cumsum(O[s], axis=1)).sum(1)
+        obs[:, t] = (rng.random(n)[:, None] > np.cumsum(OBS[s], axis=1)).sum(1)
     return acts, obs
 
 
@@ -58,11 +57,11 @@ def _exact_prediction_error(model: SpectralPSR, acts: np.ndarray, obs: np.ndarra
         belief = _stationary()
         f.reset()
         for a, o in zip(a_seq, o_seq, strict=True):
-            true = (belief @ T[a]) @ O
+            true = (belief @ T[a]) @ OBS
             learned = np.zeros(N_OBS)
             learned[order] = f.predict_observation(int(a))
             errors.append(np.abs(true - learned).sum())
-            post = (belief @ T[a]) * O[:, o]
+            post = (belief @ T[a]) * OBS[:, o]
             belief = post / post.sum()
             f.update(int(a), np.eye(N_OBS)[o])
     return float(np.mean(errors))
@@ -99,7 +98,7 @@ class _Unfiltered:
                 return True
 
             def predict_observation(self, a: int) -> np.ndarray:
-                return (_stationary() @ T[a]) @ O
+                return (_stationary() @ T[a]) @ OBS
 
         return F()
 
@@ -141,7 +140,9 @@ def _topology(model: SpectralPSR, train: Traces, test: Traces) -> tuple[float, f
 
 
 @pytest.mark.slow
-def test_priors_preserve_pose_topology_better_and_do_not_collapse(room_episodes) -> None:
+@pytest.mark.parametrize('layout', ['paper', 'swapped'])
+def test_priors_preserve_pose_topology_better_and_do_not_collapse(layout: str) -> None:
+    room_episodes, _ = load_episodes([REPO / 'bags' / f'room_{layout}'], 'room')
     train, test = make_traces(room_episodes[:200], 7), make_traces(room_episodes[200:], 7)
     sizes = dict(n_basis=800, n_obs_centres=150)
     spectral = SpectralPSR(**sizes).fit(train)

@@ -1,0 +1,194 @@
+"""The model file (DESIGN section 8): one versioned ``.npz`` that loads without pickle.
+
+Layout: plain numeric arrays plus ``meta``, a JSON document stored as a 0-d unicode array. The file
+is read with ``numpy.load(..., allow_pickle=False)``; every array's dtype and shape is checked
+against the metadata on load, and :meth:`PsrModel.check_fits` refuses a model for another world or
+observation size with a message that says why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ppsr_ros import __version__
+from ppsr_ros.errors import ModelError
+from ppsr_ros.features import KernelFeatures
+from ppsr_ros.learning import BeliefFilter, SpectralPSR
+
+__all__ = ['FORMAT', 'FORMAT_VERSION', 'PsrModel', 'load_model']
+
+FORMAT = 'ppsr_ros.model'
+FORMAT_VERSION = 1
+
+#: array name -> (dtype kind, shape spec); shape letters are resolved from the metadata
+_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    'J': ('f', ('d', 'nT')),
+    'beta_star': ('f', ('d',)),
+    'beta_inf': ('f', ('d',)),
+    'operators': ('f', ('A', 'nO', 'd', 'd')),
+    'test_centres': ('f', ('nT', 'kD')),
+    'test_codes': ('i', ('nT',)),
+    'hist_centres': ('f', ('nH1', 'kD')),
+    'hist_codes': ('i', ('nHc',)),
+    'obs_centres': ('f', ('nO', 'D')),
+    'history_embedding': ('f', ('d', 'nH')),
+    'singular_values': ('f', ('nS',)),
+}
+_META_KEYS = ('format', 'format_version', 'code_version', 'created', 'world', 'obs_dim', 'n_actions', 'method',
+              'dim', 'k', 'bandwidths', 'sources', 'settings', 'training')
+
+
+@dataclass
+class PsrModel:
+    """A learned model: arrays and metadata (see the module docstring)."""
+
+    meta: dict[str, Any]
+    arrays: dict[str, NDArray[Any]] = field(default_factory=dict)
+
+    # -- building ---------------------------------------------------------------------------------
+    @classmethod
+    def from_estimator(cls, est: SpectralPSR, *, world: str, sources: list[dict[str, Any]],
+                       training: dict[str, Any], layout: str | None = None) -> PsrModel:
+        """Wrap a fitted estimator with the metadata the file needs."""
+        f = est.features_
+        arrays = {
+            'J': est.J_, 'beta_star': est.beta_star_, 'beta_inf': est.beta_inf_, 'operators': est.operators_,
+            'test_centres': f.test_centres, 'test_codes': f.test_codes, 'hist_centres': f.hist_centres,
+            'hist_codes': f.hist_codes, 'obs_centres': f.obs_centres,
+            'history_embedding': est.history_embedding_, 'singular_values': est.singular_values_,
+        }
+        settings = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(est).items()
+                    if not k.endswith('_') and not k.startswith('_')}
+        meta = {
+            'format': FORMAT, 'format_version': FORMAT_VERSION, 'code_version': __version__,
+            'created': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'world': world, 'layout': layout,
+            'obs_dim': int(f.obs_centres.shape[1]), 'n_actions': int(f.n_actions), 'method': est.method,
+            'dim': int(est.J_.shape[0]), 'm': getattr(est, 'm', None), 'k': int(est.k),
+            'bandwidths': {'test': f.sigma_test, 'history': f.sigma_hist, 'observation': f.sigma_obs},
+            'sources': sources, 'settings': settings, 'training': training,
+        }
+        return cls(meta, {k: np.ascontiguousarray(v) for k, v in arrays.items()})
+
+    # -- use ----------------------------------------------------------------------------------------
+    @property
+    def model_id(self) -> str:
+        """A short hash of the arrays and the method: names the model in ``Belief`` messages."""
+        h = hashlib.sha256(self.meta['method'].encode())
+        for name in sorted(self.arrays):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(self.arrays[name]).tobytes())
+        return h.hexdigest()[:16]
+
+    def make_filter(self) -> BeliefFilter:
+        """A belief filter with this model's parameters."""
+        a = self.arrays
+        return BeliefFilter(a['operators'], a['beta_star'], a['beta_inf'], a['obs_centres'],
+                            self.meta['bandwidths']['observation'])
+
+    def features(self) -> KernelFeatures:
+        """The model's feature maps (for embeddings and figures)."""
+        a, bw = self.arrays, self.meta['bandwidths']
+        return KernelFeatures(self.meta['n_actions'], a['test_centres'], a['test_codes'], a['hist_centres'],
+                              a['hist_codes'], a['obs_centres'], bw['test'], bw['history'], bw['observation'])
+
+    def check_fits(self, *, world: str, obs_dim: int) -> None:
+        """Refuse to filter a stream the model was not learned for.
+
+        Raises:
+            ModelError: naming what differs.
+        """
+        if self.meta['world'] != world:
+            raise ModelError(f'model was learned for the {self.meta["world"]} world, not the {world} world')
+        if self.meta['obs_dim'] != obs_dim:
+            raise ModelError(f'model expects observations of {self.meta["obs_dim"]} values, got {obs_dim}')
+
+    # -- files --------------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
+        """Write the file atomically (a temporary name, then a rename).
+
+        Raises:
+            ModelError: when the path exists and ``overwrite`` is False.
+        """
+        path = Path(path)
+        if path.suffix != '.npz':
+            path = path.with_name(path.name + '.npz')
+        if path.exists() and not overwrite:
+            raise ModelError(f'{path}: exists; refusing to overwrite (use --force)')
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + '.tmp')
+        meta = dict(self.meta, model_id=self.model_id)
+        with open(tmp, 'wb') as f:
+            np.savez_compressed(f, meta=np.array(json.dumps(meta)), **self.arrays)
+        tmp.replace(path)
+        return path
+
+
+def load_model(path: str | os.PathLike[str]) -> PsrModel:
+    """Load and validate a model file (no pickle).
+
+    Raises:
+        ModelError: one line saying what is wrong with which file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f'{path}: no such model file')
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            contents = {name: data[name] for name in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ModelError(f'{path}: not a ppsr_ros model file ({type(exc).__name__}: {exc})') from exc
+    if 'meta' not in contents:
+        raise ModelError(f'{path}: not a ppsr_ros model file (no meta)')
+    try:
+        meta = json.loads(str(contents.pop('meta')))
+    except json.JSONDecodeError as exc:
+        raise ModelError(f'{path}: unreadable metadata ({exc})') from exc
+    if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+        fmt = meta.get('format') if isinstance(meta, dict) else meta
+        raise ModelError(f'{path}: not a ppsr_ros model file (format {fmt!r})')
+    if meta.get('format_version') != FORMAT_VERSION:
+        raise ModelError(f'{path}: unknown model format version {meta.get("format_version")!r} '
+                         f'(this code reads version {FORMAT_VERSION})')
+    missing = [k for k in _META_KEYS if k not in meta] + [k for k in _ARRAYS if k not in contents]
+    if missing:
+        raise ModelError(f'{path}: missing {", ".join(missing)}')
+    model = PsrModel(meta, contents)
+    _validate_shapes(path, model)
+    stored = meta.get('model_id')
+    if stored is not None and stored != model.model_id:
+        raise ModelError(f'{path}: contents do not match the stored model id (modified after it was written)')
+    return model
+
+
+def _validate_shapes(path: Path, model: PsrModel) -> None:
+    a, meta = model.arrays, model.meta
+    try:
+        d, n_t = int(meta['dim']), a['test_centres'].shape[0]
+        dims = {
+            'd': d, 'nT': n_t, 'A': meta['n_actions'], 'nO': a['obs_centres'].shape[0], 'D': meta['obs_dim'],
+            'kD': meta['k'] * meta['obs_dim'], 'nH1': a['hist_centres'].shape[0], 'nH': a['hist_centres'].shape[0] + 1,
+            'nHc': a['hist_codes'].shape[0], 'nS': a['singular_values'].shape[0],
+        }
+    except (ValueError, KeyError, TypeError, IndexError) as exc:
+        raise ModelError(f'{path}: malformed arrays ({exc})') from exc
+    if dims['nHc'] not in (0, dims['nH1']):
+        raise ModelError(f'{path}: hist_codes has {dims["nHc"]} entries, expected 0 or {dims["nH1"]}')
+    for name, (kind, spec) in _ARRAYS.items():
+        arr = a[name]
+        want = tuple(dims[s] for s in spec)
+        if arr.shape != want:
+            raise ModelError(f'{path}: {name} has shape {arr.shape}, expected {want}')
+        if arr.dtype.kind != kind and not (kind == 'i' and arr.size == 0):
+            raise ModelError(f'{path}: {name} has dtype {arr.dtype}, expected kind {kind!r}')
+        if kind == 'f' and not np.isfinite(arr).all():
+            raise ModelError(f'{path}: {name} holds non-finite values')

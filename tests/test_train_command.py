@@ -1,0 +1,133 @@
+"""``ppsr train`` / ``ppsr info MODEL`` and the model file: round trip, refusal, tampering."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from ppsr_ros.errors import ModelError
+from ppsr_ros.model import load_model
+from ppsr_ros.traces import load_episodes
+
+ROOM = REPO / 'bags' / 'room_paper'
+PEN = REPO / 'bags' / 'pen'
+SMALL = ['--basis', '300', '--obs-centres', '60', '--traces', '1500', '--iters', '40', '--quiet']
+
+
+def _ppsr(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.fixture(scope='module')
+def models(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp('models')
+    out = {}
+    for method in ('spectral', 'ppsr'):
+        done = _ppsr('train', str(ROOM), '--method', method, '--dim', '4', '--out', str(d / method), *SMALL)
+        assert done.returncode == 0, done.stderr
+        assert 'wrote' in done.stdout and 'traces' in done.stdout
+        out[method] = d / f'{method}.npz'
+    return out
+
+
+def test_trained_models_load_and_filter(models: dict[str, Path]) -> None:
+    episodes, _ = load_episodes([ROOM], 'room')
+    for method, path in models.items():
+        model = load_model(path)
+        assert model.meta['method'] == method and model.meta['dim'] == 4 and model.meta['world'] == 'room'
+        assert model.meta['training']['traces'] == 1500
+        assert model.meta['sources'][0]['bag'] == str(ROOM)
+        assert model.arrays['operators'].shape == (6, 60, 4, 4)
+        f = model.make_filter()
+        beliefs = f.filter(episodes[0].actions, episodes[0].observations[1:])
+        assert np.isfinite(beliefs).all() and f.resets == 0
+        assert np.allclose(beliefs @ model.arrays['beta_inf'], 1.0)
+        model.check_fits(world='room', obs_dim=300)
+        with pytest.raises(ModelError, match='learned for the room world, not the pen world'):
+            model.check_fits(world='pen', obs_dim=12)
+        with pytest.raises(ModelError, match='expects observations of 300 values, got 12'):
+            model.check_fits(world='room', obs_dim=12)
+    assert 'losses_after' in load_model(models['ppsr']).meta['training']
+    info = _ppsr('info', str(models['ppsr']))
+    assert info.returncode == 0 and 'method:    ppsr, d = 4' in info.stdout and 'priors:' in info.stdout
+
+
+def test_model_is_not_overwritten(models: dict[str, Path]) -> None:
+    before = models['spectral'].read_bytes()
+    done = _ppsr('train', str(ROOM), '--method', 'spectral', '--out', str(models['spectral']), *SMALL)
+    assert done.returncode != 0 and 'refusing to overwrite' in done.stderr
+    assert models['spectral'].read_bytes() == before
+
+
+def _rewrite(src: Path, dst: Path, *, meta_edit=None, drop: str = '', replace: dict | None = None) -> Path:
+    with np.load(src, allow_pickle=False) as data:
+        contents = {k: data[k] for k in data.files}
+    meta = json.loads(str(contents['meta']))
+    if meta_edit:
+        meta_edit(meta)
+    contents['meta'] = np.array(json.dumps(meta))
+    contents.pop(drop, None)
+    contents.update(replace or {})
+    with open(dst, 'wb') as f:
+        np.savez(f, **contents)
+    return dst
+
+
+@pytest.mark.parametrize(('case', 'message'), [
+    ('shape', 'J has shape'),
+    ('missing', 'missing operators'),
+    ('version', 'unknown model format version 99'),
+    ('values', 'contents do not match the stored model id'),
+    ('nan', 'beta_inf holds non-finite values'),
+    ('garbage', 'not a ppsr_ros model file'),
+])
+def test_tampered_models_are_refused_in_one_line(models: dict[str, Path], tmp_path: Path, case: str,
+                                                 message: str) -> None:
+    src = models['spectral']
+    dst = tmp_path / 'bad.npz'
+    with np.load(src, allow_pickle=False) as data:
+        J, beta_inf = data['J'], data['beta_inf']
+    if case == 'shape':
+        _rewrite(src, dst, replace={'J': J[:, :-1]})
+    elif case == 'missing':
+        _rewrite(src, dst, drop='operators')
+    elif case == 'version':
+        _rewrite(src, dst, meta_edit=lambda m: m.update(format_version=99))
+    elif case == 'values':
+        _rewrite(src, dst, replace={'J': J * 1.01})
+    elif case == 'nan':
+        _rewrite(src, dst, replace={'beta_inf': np.where(np.arange(len(beta_inf)) == 0, np.nan, beta_inf)})
+    else:
+        dst.write_bytes(b'PK\x03\x04 this is not a zip')
+    with pytest.raises(ModelError, match=message):
+        load_model(dst)
+    done = _ppsr('info', str(dst))
+    assert done.returncode != 0 and message in done.stderr and done.stderr.count('\n') == 1
+
+
+def test_bad_bags_give_one_line_errors(tmp_path: Path) -> None:
+    not_a_bag = tmp_path / 'empty'
+    not_a_bag.mkdir()
+    done = _ppsr('train', str(not_a_bag), '--method', 'spectral', '--out', str(tmp_path / 'm'))
+    assert done.returncode != 0 and 'metadata.yaml: missing' in done.stderr and done.stderr.count('\n') == 1
+    done = _ppsr('train', str(PEN), '--world', 'room', '--method', 'spectral', '--out', str(tmp_path / 'm'))
+    assert done.returncode != 0 and 'a bag of the pen world, not of the room world' in done.stderr
+    done = _ppsr('train', str(ROOM), str(PEN), '--method', 'spectral', '--out', str(tmp_path / 'm'))
+    assert done.returncode != 0 and 'different worlds' in done.stderr
+    assert not (tmp_path / 'm.npz').exists()
+
+
+def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
+    done = _ppsr('train', str(PEN), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'pen'),
+                 '--iters', '40', '--quiet')
+    assert done.returncode == 0, done.stderr
+    model = load_model(tmp_path / 'pen.npz')
+    assert model.meta['world'] == 'pen' and model.meta['obs_dim'] == 12
+    assert model.arrays['obs_centres'].shape == (12, 12) and model.arrays['J'].shape[1] <= 342
