@@ -42,7 +42,7 @@ def test_trained_models_load_and_filter(models: dict[str, Path]) -> None:
     for method, path in models.items():
         model = load_model(path)
         assert model.meta['method'] == method and model.meta['dim'] == 4 and model.meta['world'] == 'room'
-        assert model.meta['training']['traces'] == 1500
+        assert model.meta['training']['traces'] == 1500 and model.meta['layout'] == 'paper'
         assert model.meta['sources'][0]['bag'] == str(ROOM)
         assert model.arrays['operators'].shape == (6, 60, 4, 4)
         f = model.make_filter()

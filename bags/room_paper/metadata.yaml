@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11014828743
+    nanoseconds: 10883973131
   starting_time:
-    nanoseconds_since_epoch: 1797178769824861581
+    nanoseconds_since_epoch: 1797180226939072394
   message_count: 15500
   topics_with_message_count:
   - topic_metadata:
@@ -80,10 +80,15 @@ rosbag2_bagfile_information:
   files:
   - path: room_paper_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797178769824861581
+      nanoseconds_since_epoch: 1797180226939072394
     duration:
-      nanoseconds: 11014828743
+      nanoseconds: 10883973131
     message_count: 15500
   custom_data:
     writer: ppsr_ros
+    world: room
+    layout: paper
+    seed: '1'
+    episodes: '250'
+    steps: '20'
   ros_distro: jazzy
