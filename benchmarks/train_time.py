@@ -25,23 +25,8 @@ from _common import write  # noqa: E402
 
 from ppsr_ros.features import sq_dists  # noqa: E402
 from ppsr_ros.learning import PriorPSR, SpectralPSR  # noqa: E402
+from ppsr_ros.evaluation import simulate_traces  # noqa: E402
 from ppsr_ros.traces import Traces  # noqa: E402
-from sim_nodes.room import RoomEnv  # noqa: E402
-
-
-def room_traces(n: int, length: int, seed: int) -> Traces:
-    env = RoomEnv(n, seed=seed)
-    rng = np.random.default_rng(seed + 7)
-    obs = [env.observe()]
-    states = [env.poses.copy()]
-    collided = [env.collided.copy()]
-    actions = rng.integers(0, 6, size=(n, length))
-    for t in range(length):
-        obs.append(env.step(actions[:, t]))
-        states.append(env.poses.copy())
-        collided.append(env.collided.copy())
-    observations = np.stack(obs, 1).reshape(n, length + 1, -1) / 255.0
-    return Traces(actions, observations, np.stack(states, 1), np.stack(collided, 1), np.arange(n), np.zeros(n, np.int64))
 
 
 def floor(traces: Traces, basis: int) -> float:
@@ -63,7 +48,7 @@ def main() -> None:
     parser.add_argument('--repeats', type=int, default=3)
     args = parser.parse_args()
     t = time.perf_counter()
-    traces = room_traces(args.traces, 7, seed=0)
+    traces = simulate_traces('room', args.traces, 7, seed=0)
     data_s = time.perf_counter() - t
     rows = []
     floors = [floor(traces, args.basis) for _ in range(args.repeats)]

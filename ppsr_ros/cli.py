@@ -238,6 +238,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     sources = [{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths]
     model = PsrModel.from_estimator(est, world=world, sources=sources, training=training,
                                     layout=layouts.pop() if len(layouts) == 1 else None)
+    if not args.no_plan:
+        from ppsr_ros.evaluation import belief_experience, plan, reward_fn
+
+        layout = model.meta.get('layout') or 'paper'
+        n_plan = min(args.plan_traces, len(traces))
+        pick = np.sort(np.random.default_rng(args.seed + 1).choice(len(traces), size=n_plan, replace=False))
+        sample = type(traces)(*(getattr(traces, f)[pick] for f in
+                                ('actions', 'observations', 'states', 'collided', 'episode', 'start')))
+        filt = model.make_filter()
+        experience = belief_experience(filt, sample, steps=args.plan_steps, rewards=reward_fn(world, layout))
+        policy = plan(experience, world, neighbours=args.neighbours, gamma=args.gamma)
+        model.attach_policy(experience, policy, plan_traces=n_plan, plan_steps=args.plan_steps,
+                            filter_resets=filt.resets)
     written = model.save(out, overwrite=args.force)
     bw = model.meta['bandwidths']
     print(f'trained {args.method} (d = {args.dim}) on {len(traces)} traces of {2 * k + 1} steps '
@@ -250,7 +263,84 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f'  optimiser: {est.optimizer_["iterations"]} iterations, {est.optimizer_["message"]}')
     print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in est.timings_.items())
           + f'; total {time.monotonic() - started:.1f} s')
+    if model.has_policy:
+        p = model.meta['policy']
+        state = 'converged' if p['converged'] else 'NOT converged'
+        print(f'  policy: {len(model.arrays["plan_actions"])} belief-point transitions ({p["plan_traces"]} traces x '
+              f'{p["plan_steps"]} steps), value iteration {state} after {p["iterations"]} sweeps '
+              f'(residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
     print(f'wrote {written} (model id {model.model_id})')
+    return 0
+
+
+# -- evaluate -------------------------------------------------------------------------------------
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Closed-loop evaluation of models against the random agent and the true-pose oracle."""
+    import json
+    import itertools
+
+    from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
+    from ppsr_ros.model import load_model
+
+    models = [(Path(p), load_model(p)) for p in args.models]
+    worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}
+    if len(worlds) != 1:
+        raise PpsrError(f'the models are of different worlds/layouts: {sorted(worlds)}')
+    world, layout = worlds.pop()
+    if args.layout:
+        layout = args.layout
+    for path, m in models:
+        if not m.has_policy:
+            raise PpsrError(f'{path}: has no policy (trained with --no-plan)')
+        m.policy().require_converged()
+    common = dict(world=world, layout=layout, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps)
+    rows: list[dict[str, object]] = []
+    started = time.monotonic()
+
+    def add(name: str, method: str, dims: list[int], stats) -> None:  # noqa: ANN001
+        row = {'name': name, 'method': method, 'dims': dims, **stats.summary()}
+        rows.append(row)
+        print(f'{name:28s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
+              f'success {row["success_rate"]:5.1%}  reward {row["mean_reward"]:9.1f}', flush=True)
+
+    add('random', 'random', [], evaluate_agent('random', **common)[0])
+    # the oracle: the same planner on the true pose, with as many belief points as the largest model
+    n_plan = max(int(m.meta['policy']['plan_traces']) for _, m in models)
+    steps = max(int(m.meta['policy']['plan_steps']) for _, m in models)
+    sim = simulate_traces(world, n_plan, steps, layout=layout, seed=args.seed + 1)
+    metric = 'room' if world == 'room' else 'pen'
+    oracle = plan(oracle_experience(sim, steps=steps, rewards=reward_fn(world, layout), metric=metric), world)
+    oracle.require_converged()
+    add('oracle (true pose)', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0])
+    for path, m in models:
+        method, d = m.meta['method'], int(m.meta['dim'])
+        filt = m.make_filter()
+        stats, _ = evaluate_agent('belief', policy=m.policy(), filt=filt, **common)
+        add(f'{method} d={d} ({path.stem})', method, list(range(d)), stats)
+        if args.subsets:
+            # subsets are chosen on episodes other than the reported ones (seed + 1000)
+            select = dict(common, seed=args.seed + 1000, episodes=max(args.episodes // 4, 100))
+            best = None
+            for r in range(1, d + 1):
+                for dims in itertools.combinations(range(d), r):
+                    pol = plan(m.experience(), world, dims=dims)
+                    s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=dims, **select)
+                    if best is None or s.summary()['mean_steps'] < best[0]:
+                        best = (s.summary()['mean_steps'], list(dims), pol)
+            assert best is not None
+            stats, _ = evaluate_agent('belief', policy=best[2], filt=m.make_filter(), dims=best[1], **common)
+            add(f'{method} best subset {best[1]}', method, best[1], stats)
+    result = {'world': world, 'layout': layout, 'episodes': args.episodes, 'max_steps': args.max_steps,
+              'seed': args.seed, 'models': [str(p) for p, _ in models], 'agents': rows,
+              'seconds': time.monotonic() - started}
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2) + '\n')
+        print(f'wrote {args.json}')
+    if args.figures:
+        from ppsr_ros.figures import bars
+
+        print(f'wrote {bars(result, Path(args.figures))}')
     return 0
 
 
@@ -342,9 +432,26 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument('--weights', type=float, nargs=3, default=[1.0, 1.0, 1.0],
                        metavar=('TC', 'LC1', 'LC2'), help='P-PSR: prior weights (default 1 1 1)')
     train.add_argument('--seed', type=int, default=0)
+    train.add_argument('--no-plan', action='store_true', help='learn only; no policy in the model')
+    train.add_argument('--plan-traces', type=int, default=5000, help='traces filtered for belief points (5000)')
+    train.add_argument('--plan-steps', type=int, default=3, help='steps each is filtered for (3)')
+    train.add_argument('--neighbours', type=int, default=10, help='k of the nearest-neighbour look-up (10)')
+    train.add_argument('--gamma', type=float, default=0.95, help='discount of the value iteration (0.95)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
     train.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser('evaluate', help='closed-loop evaluation with the random agent and the oracle')
+    ev.add_argument('models', nargs='+', metavar='MODEL')
+    ev.add_argument('--episodes', type=int, default=10000, help='random start poses (default 10000)')
+    ev.add_argument('--seed', type=int, default=0, help='seed of the start poses')
+    ev.add_argument('--max-steps', type=int, default=100, help='step cap per episode (default 100)')
+    ev.add_argument('--layout', choices=['paper', 'swapped'], default=None, help="default: the models' layout")
+    ev.add_argument('--subsets', action='store_true',
+                    help='also every subset of the belief dimensions, chosen on other episodes')
+    ev.add_argument('--json', default='', help='write the result table here')
+    ev.add_argument('--figures', default='', help='write PNG figures into this folder')
+    ev.set_defaults(func=cmd_evaluate)
 
     info = sub.add_parser('info', help='what is inside a bag or a model file')
     info.add_argument('path')

@@ -185,6 +185,28 @@ class BeliefFilter:
         self.belief = v / z
         return True
 
+    def update_batch(self, beliefs: FloatArray, actions: NDArray[np.integer], obs: FloatArray
+                     ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """:meth:`update` for N beliefs at once (same guard); returns the new beliefs and the reset mask."""
+        obs = np.asarray(obs, dtype=np.float64).reshape(len(beliefs), -1)
+        logits = -(self._c2[None, :] - 2.0 * obs @ self.obs_centres.T + (obs * obs).sum(1)[:, None])
+        logits /= 2.0 * self.sigma_obs ** 2
+        logits -= logits.max(axis=1, keepdims=True)
+        w = np.exp(logits)
+        w /= w.sum(axis=1, keepdims=True)
+        v = np.empty_like(beliefs)
+        for a in np.unique(actions):
+            sel = actions == a
+            bt = np.einsum('ni,ide->nde', w[sel], self.operators[a], optimize=True)
+            v[sel] = np.einsum('nde,ne->nd', bt, beliefs[sel])
+        z = v @ self.beta_inf
+        with np.errstate(invalid='ignore'):
+            bad = ~np.isfinite(v).all(axis=1) | ~np.isfinite(z) | (
+                z <= 1e-9 * np.linalg.norm(self.beta_inf) * np.linalg.norm(v, axis=1))
+        out = np.where(bad[:, None], self.initial[None, :], v / np.where(bad, 1.0, z)[:, None])
+        self.resets += int(bad.sum())
+        return out, bad
+
     def predict_observation(self, action: int, belief: FloatArray | None = None) -> FloatArray:
         """Predicted distribution of the next observation over the centres: ``beta_inf^T B_{a,i} b``."""
         b = self.belief if belief is None else belief

@@ -24,6 +24,7 @@ from ppsr_ros import __version__
 from ppsr_ros.errors import ModelError
 from ppsr_ros.features import KernelFeatures
 from ppsr_ros.learning import BeliefFilter, SpectralPSR
+from ppsr_ros.planning import Policy, Transitions
 
 __all__ = ['FORMAT', 'FORMAT_VERSION', 'PsrModel', 'load_model']
 
@@ -43,6 +44,16 @@ _ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'obs_centres': ('f', ('nO', 'D')),
     'history_embedding': ('f', ('d', 'nH')),
     'singular_values': ('f', ('nS',)),
+}
+#: the optional policy (DESIGN section 7): its experience and backed-up values
+_POLICY_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    'plan_states': ('f', ('nP', 'd')),
+    'plan_actions': ('i', ('nP',)),
+    'plan_rewards': ('f', ('nP',)),
+    'plan_next': ('f', ('nP', 'd')),
+    'plan_terminal': ('b', ('nP',)),
+    'policy_backed_up': ('f', ('nP',)),
+    'policy_scale': ('f', ('d',)),
 }
 _META_KEYS = ('format', 'format_version', 'code_version', 'created', 'world', 'obs_dim', 'n_actions', 'method',
               'dim', 'k', 'bandwidths', 'sources', 'settings', 'training')
@@ -100,6 +111,36 @@ class PsrModel:
         a, bw = self.arrays, self.meta['bandwidths']
         return KernelFeatures(self.meta['n_actions'], a['test_centres'], a['test_codes'], a['hist_centres'],
                               a['hist_codes'], a['obs_centres'], bw['test'], bw['history'], bw['observation'])
+
+    # -- policy ------------------------------------------------------------------------------------
+    def attach_policy(self, experience: Transitions, policy: Policy, **info: Any) -> None:
+        """Store the planner's experience and result (``info``: how the belief points were made)."""
+        self.arrays.update({
+            'plan_states': experience.states, 'plan_actions': experience.actions.astype(np.int64),
+            'plan_rewards': experience.rewards, 'plan_next': experience.next_states,
+            'plan_terminal': experience.terminal.astype(bool), 'policy_backed_up': policy.backed_up,
+            'policy_scale': policy.scale})
+        self.meta['policy'] = {**policy.meta(), **info}
+
+    @property
+    def has_policy(self) -> bool:
+        return 'policy' in self.meta
+
+    def experience(self) -> Transitions:
+        """The stored belief-point transitions.
+
+        Raises:
+            ModelError: when the model has no policy.
+        """
+        if not self.has_policy:
+            raise ModelError('this model has no policy (trained with --no-plan?)')
+        a = self.arrays
+        return Transitions(a['plan_states'], a['plan_actions'], a['plan_rewards'], a['plan_next'], a['plan_terminal'])
+
+    def policy(self) -> Policy:
+        """The stored greedy policy."""
+        return Policy.from_parts(self.experience(), self.arrays['policy_backed_up'], self.arrays['policy_scale'],
+                                 self.meta['policy'])
 
     def check_fits(self, *, world: str, obs_dim: int) -> None:
         """Refuse to filter a stream the model was not learned for.
@@ -183,7 +224,14 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
         raise ModelError(f'{path}: malformed arrays ({exc})') from exc
     if dims['nHc'] not in (0, dims['nH1']):
         raise ModelError(f'{path}: hist_codes has {dims["nHc"]} entries, expected 0 or {dims["nH1"]}')
-    for name, (kind, spec) in _ARRAYS.items():
+    specs = dict(_ARRAYS)
+    if 'policy' in meta:
+        missing = [k for k in _POLICY_ARRAYS if k not in a]
+        if missing:
+            raise ModelError(f'{path}: missing {", ".join(missing)}')
+        specs.update(_POLICY_ARRAYS)
+        dims['nP'] = a['plan_actions'].shape[0] if a['plan_actions'].ndim == 1 else -1
+    for name, (kind, spec) in specs.items():
         arr = a[name]
         want = tuple(dims[s] for s in spec)
         if arr.shape != want:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['ALIAS', 'FINGERS', 'N_ACTIONS', 'PUSHES', 'TAXELS', 'PenEnv', 'PenWorld']
+__all__ = ['ALIAS', 'FINGERS', 'GOAL', 'N_ACTIONS', 'PUSHES', 'TAXELS', 'PenEnv', 'PenWorld', 'rewards']
 
 FINGERS = 3
 TAXELS = 4
@@ -52,6 +52,19 @@ _REACH = np.array([p[1] for p in PUSHES])
 _ALPHA = np.linspace(0.0, 2.0 * np.pi, FINGERS * TAXELS, endpoint=False)
 
 FloatArray = NDArray[np.float64]
+
+#: the pen task: point the pen straight forward, within this angle
+GOAL = np.deg2rad(10.0)
+
+
+def rewards(angles: FloatArray, collided: NDArray[np.bool_]) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The pen task: +100 (episode ends) within +-10 deg of straight forward, -10 for a push into the
+    +-90 deg stop, 0 otherwise. The goal is judged on the true angle (the learning label): single
+    noisy tactile readings do not decide it reliably, so unlike the room this reward is not a function
+    of one observation."""
+    goal = np.abs(np.asarray(angles).reshape(-1)) <= GOAL
+    r = np.where(goal, 100.0, np.where(collided, -10.0, 0.0))
+    return r, goal
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ __all__ = [
     'RoomEnv',
     'RoomWorld',
     'goal_mask',
+    'rewards',
     'wrap_angle',
 ]
 
@@ -115,6 +116,24 @@ def goal_mask(images: NDArray[np.uint8]) -> NDArray[np.bool_]:
     """
     mean = images.reshape(*images.shape[:-3], -1, 3).mean(axis=-2) / 255.0
     return np.linalg.norm(mean - np.array(COLOURS['blue']), axis=-1) <= GOAL_DISTANCE
+
+
+def rewards(world: 'RoomWorld', images: NDArray[np.uint8], collided: NDArray[np.bool_]
+            ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The navigation task of paper V-D, from what the robot observes.
+
+    +100 (and the episode ends) when the image's mean colour is within 0.2 of blue, -1000 when the
+    step bumped into a wall, -100 when directly facing another wall (mean colour within 0.2 of its
+    colour), 0 otherwise.
+
+    Returns:
+        ``(rewards, goal)``.
+    """
+    goal = goal_mask(images)
+    r = np.where(goal, 100.0, 0.0)
+    r = np.where(~goal & world.facing_other_wall(images), -100.0, r)
+    r = np.where(collided, -1000.0, r)
+    return r, goal
 
 
 def _facing_colour_mask(images: NDArray[np.uint8], colour: tuple[float, float, float]) -> NDArray[np.bool_]:

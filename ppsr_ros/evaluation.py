@@ -1,0 +1,187 @@
+"""Belief points, planning for a model, and the closed-loop evaluation (DESIGN sections 7 and 9).
+
+No rclpy. The closed loop runs N simulated episodes at once; the learned agents see only what the
+robot sees (images or pressures, and their own actions); the oracle sees the true pose. An episode
+ends when the goal is reached or after ``max_steps`` actions. Steps to goal count actions taken; a
+failed episode counts ``max_steps`` (so means are lower bounds of the true means).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ppsr_ros.learning import BeliefFilter, label_vectors
+from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.traces import Traces
+from sim_nodes import pen as pen_world
+from sim_nodes import room as room_world
+
+__all__ = ['EpisodeStats', 'belief_experience', 'evaluate_agent', 'make_env', 'oracle_experience', 'plan',
+           'reward_fn', 'simulate_traces', 'NOOP']
+
+FloatArray = NDArray[np.float64]
+#: the room's no-op (no translation, no turn), excluded from greedy policies (FINDINGS item 4)
+NOOP = 1
+
+
+def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0) -> room_world.RoomEnv | pen_world.PenEnv:
+    """The vectorised environment of a world."""
+    if world == 'room':
+        return room_world.RoomEnv(n, layout=layout, seed=seed)
+    return pen_world.PenEnv(n, seed=seed)
+
+
+def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', seed: int = 0) -> Traces:
+    """``n`` independent traces of ``length`` uniform random actions from random starts (paper V-B)."""
+    env = make_env(world, n, layout=layout, seed=seed)
+    rng = np.random.default_rng(seed + 7)
+    scale = 255.0 if world == 'room' else 1.0
+    obs = [env.observe().reshape(n, -1) / scale]
+    states = [env.poses.copy()]
+    collided = [env.collided.copy()]
+    actions = rng.integers(0, 6, size=(n, length))
+    for t in range(length):
+        obs.append(env.step(actions[:, t]).reshape(n, -1) / scale)
+        states.append(env.poses.copy())
+        collided.append(env.collided.copy())
+    return Traces(actions, np.stack(obs, 1), np.stack(states, 1), np.stack(collided, 1), np.arange(n),
+                  np.zeros(n, np.int64))
+
+
+def reward_fn(world: str, layout: str = 'paper'):  # noqa: ANN201
+    """``f(observations, states, collided) -> (rewards, goal)`` for a world's task."""
+    if world == 'room':
+        w = room_world.RoomWorld(layout)
+
+        def room(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_]):  # noqa: ANN202
+            images = np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0).astype(np.uint8)
+            return room_world.rewards(w, images, collided)
+
+        return room
+
+    def pen(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_]):  # noqa: ANN202
+        return pen_world.rewards(np.asarray(states)[:, 0], collided)
+
+    return pen
+
+
+def allowed_actions(world: str) -> list[int]:
+    """What a greedy policy may choose: every action but the room's no-op."""
+    return [a for a in range(6) if not (world == 'room' and a == NOOP)]
+
+
+def _experience_from(states_fn, traces: Traces, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    n = len(traces)
+    steps = min(steps, traces.actions.shape[1])
+    xs, acts, rs, nxt, term = [], [], [], [], []
+    x = states_fn(None, 0)
+    for t in range(steps):
+        a = traces.actions[:, t]
+        x_next = states_fn(x, t + 1)
+        r, goal = rewards(traces.observations[:, t + 1], traces.states[:, t + 1], traces.collided[:, t + 1])
+        xs.append(x)
+        acts.append(a)
+        rs.append(r)
+        nxt.append(x_next)
+        term.append(goal)
+        x = x_next
+    return Transitions(np.concatenate(xs), np.concatenate(acts).astype(np.int64), np.concatenate(rs),
+                       np.concatenate(nxt), np.concatenate(term))
+
+
+def belief_experience(filt: BeliefFilter, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    """Filter each trace from the average initial state for ``steps`` steps; every (b, a, r, b')."""
+    n = len(traces)
+
+    def beliefs(prev: FloatArray | None, t: int) -> FloatArray:
+        if prev is None:
+            return np.tile(filt.initial, (n, 1))
+        out, _ = filt.update_batch(prev, traces.actions[:, t - 1], traces.observations[:, t])
+        return out
+
+    return _experience_from(beliefs, traces, steps, rewards)
+
+
+def oracle_experience(traces: Traces, *, steps: int, rewards, metric: str) -> Transitions:  # noqa: ANN001
+    """The same experience with the true pose (as label vectors) in place of the belief."""
+    return _experience_from(lambda prev, t: label_vectors(traces.states[:, t], metric), traces, steps, rewards)
+
+
+def plan(experience: Transitions, world: str, *, dims: Sequence[int] | None = None, **options: float) -> Policy:
+    """Value iteration on the experience, optionally on a subset of its coordinates."""
+    if dims is not None:
+        d = list(dims)
+        experience = Transitions(experience.states[:, d], experience.actions, experience.rewards,
+                                 experience.next_states[:, d], experience.terminal)
+    return value_iteration(experience, n_actions=6, allowed=allowed_actions(world), **options)  # type: ignore[arg-type]
+
+
+@dataclass
+class EpisodeStats:
+    """Per-episode outcomes of one agent."""
+
+    steps: NDArray[np.int64]     # actions until the goal (max_steps when not reached)
+    success: NDArray[np.bool_]
+    reward: FloatArray           # undiscounted sum
+
+    def summary(self) -> dict[str, float]:
+        return {'mean_steps': float(self.steps.mean()), 'median_steps': float(np.median(self.steps)),
+                'success_rate': float(self.success.mean()), 'mean_reward': float(self.reward.mean())}
+
+
+def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: int, max_steps: int,
+                   policy: Policy | None = None, filt: BeliefFilter | None = None,
+                   dims: Sequence[int] | None = None, record_actions: bool = False
+                   ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
+    """Run one agent in the closed loop.
+
+    Args:
+        kind: ``'random'``, ``'oracle'`` (policy on true-pose label vectors) or ``'belief'`` (policy on
+            the filtered belief, coordinates ``dims`` when given).
+        record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
+
+    The start poses come from ``seed`` alone, so every agent starts from the same poses.
+    """
+    env = make_env(world, episodes, layout=layout, seed=seed)
+    rng = np.random.default_rng(seed + 12345)
+    rewards = reward_fn(world, layout)
+    obs = env.observe()
+    states = env.poses
+    _, goal0 = rewards(obs.reshape(episodes, -1) / (255.0 if world == 'room' else 1.0), states,
+                       np.zeros(episodes, bool))
+    done = goal0.copy()
+    steps = np.where(done, 0, max_steps).astype(np.int64)
+    total = np.zeros(episodes)
+    beliefs = np.tile(filt.initial, (episodes, 1)) if filt is not None else None
+    taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
+    metric = 'room' if world == 'room' else 'pen'
+    cols = list(dims) if dims is not None else None
+    for t in range(max_steps):
+        if done.all():
+            break
+        if kind == 'random':
+            actions = rng.integers(0, 6, size=episodes)
+        elif kind == 'oracle':
+            assert policy is not None
+            actions, _ = policy.act(label_vectors(env.poses, metric))
+        else:
+            assert policy is not None and beliefs is not None
+            actions, _ = policy.act(beliefs if cols is None else beliefs[:, cols])
+        actions = np.where(done, NOOP if world == 'room' else 0, actions)
+        if taken is not None:
+            taken[~done, t] = actions[~done]
+        raw = env.step(actions)
+        obs = raw.reshape(episodes, -1) / (255.0 if world == 'room' else 1.0)
+        r, goal = rewards(obs, env.poses, env.collided)
+        active = ~done
+        total[active] += r[active]
+        reached = active & goal
+        steps[reached] = t + 1
+        done |= goal & active
+        if filt is not None and beliefs is not None:
+            beliefs, _ = filt.update_batch(beliefs, actions, obs)
+    return EpisodeStats(steps, done, total), taken
