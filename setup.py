@@ -25,6 +25,7 @@ setup(
             'pen_sim = sim_nodes.pen_node:main',
             'explorer = sim_nodes.explorer_node:main',
             'recorder = ppsr_ros.recorder_node:main',
+            'belief_runtime = ppsr_ros.runtime_node:main',
             'ppsr = ppsr_ros.cli:main',
         ],
     },

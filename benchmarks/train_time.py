@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import write  # noqa: E402
 
+from ppsr_ros.evaluation import simulate_traces  # noqa: E402
 from ppsr_ros.features import sq_dists  # noqa: E402
 from ppsr_ros.learning import PriorPSR, SpectralPSR  # noqa: E402
-from ppsr_ros.evaluation import simulate_traces  # noqa: E402
 from ppsr_ros.traces import Traces  # noqa: E402
 
 

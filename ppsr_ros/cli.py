@@ -276,8 +276,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 # -- evaluate -------------------------------------------------------------------------------------
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Closed-loop evaluation of models against the random agent and the true-pose oracle."""
-    import json
     import itertools
+    import json
 
     from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
     from ppsr_ros.model import load_model

@@ -75,7 +75,6 @@ def allowed_actions(world: str) -> list[int]:
 
 
 def _experience_from(states_fn, traces: Traces, steps: int, rewards) -> Transitions:  # noqa: ANN001
-    n = len(traces)
     steps = min(steps, traces.actions.shape[1])
     xs, acts, rs, nxt, term = [], [], [], [], []
     x = states_fn(None, 0)
@@ -135,18 +134,22 @@ class EpisodeStats:
 
 def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: int, max_steps: int,
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
-                   dims: Sequence[int] | None = None, record_actions: bool = False
-                   ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
+                   dims: Sequence[int] | None = None, record_actions: bool = False,
+                   starts: FloatArray | None = None) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
     Args:
         kind: ``'random'``, ``'oracle'`` (policy on true-pose label vectors) or ``'belief'`` (policy on
             the filtered belief, coordinates ``dims`` when given).
         record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
+        starts: ``(episodes, state_dim)`` start states; random from ``seed`` when omitted.
 
     The start poses come from ``seed`` alone, so every agent starts from the same poses.
     """
     env = make_env(world, episodes, layout=layout, seed=seed)
+    if starts is not None:
+        env.reset(np.asarray(starts, dtype=np.float64).reshape(episodes, -1).squeeze(-1) if world == 'pen'
+                  else np.asarray(starts, dtype=np.float64).reshape(episodes, -1))
     rng = np.random.default_rng(seed + 12345)
     rewards = reward_fn(world, layout)
     obs = env.observe()

@@ -173,17 +173,14 @@ class BeliefFilter:
         return w / w.sum()
 
     def update(self, action: int, obs: FloatArray) -> bool:
-        """Condition the belief on ``(action, obs)``; False when the guard reset it."""
-        w = self.weights(np.asarray(obs, dtype=np.float64).ravel())
-        v = np.tensordot(w, self.operators[action], axes=1) @ self.belief
-        z = float(self.beta_inf @ v)
-        finite = np.isfinite(v).all() and np.isfinite(z)
-        if not finite or z <= 1e-9 * np.linalg.norm(self.beta_inf) * np.linalg.norm(v):
-            self.resets += 1
-            self.reset()
-            return False
-        self.belief = v / z
-        return True
+        """Condition the belief on ``(action, obs)``; False when the guard reset it.
+
+        The same code as :meth:`update_batch` with one row, so the live runtime and the vectorised
+        evaluation compute bit-identical beliefs.
+        """
+        new, bad = self.update_batch(self.belief[None, :], np.array([int(action)]), np.asarray(obs)[None, ...])
+        self.belief = new[0]
+        return not bool(bad[0])
 
     def update_batch(self, beliefs: FloatArray, actions: NDArray[np.integer], obs: FloatArray
                      ) -> tuple[FloatArray, NDArray[np.bool_]]:

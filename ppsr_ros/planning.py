@@ -149,7 +149,8 @@ def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[in
     V = np.zeros(len(nodes))
     residual = np.inf
     it = 0
-    for it in range(1, max_iter + 1):
+    while it < max_iter:
+        it += 1
         backed = r + cont * V  # value of each transition given V at its next state
         V_new = np.max(np.stack([backed[nn].mean(axis=1) for nn in per_action]), axis=0)
         residual = float(np.max(np.abs(V_new - V)))

@@ -118,7 +118,7 @@ def goal_mask(images: NDArray[np.uint8]) -> NDArray[np.bool_]:
     return np.linalg.norm(mean - np.array(COLOURS['blue']), axis=-1) <= GOAL_DISTANCE
 
 
-def rewards(world: 'RoomWorld', images: NDArray[np.uint8], collided: NDArray[np.bool_]
+def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bool_]
             ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """The navigation task of paper V-D, from what the robot observes.
 

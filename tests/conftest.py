@@ -132,3 +132,20 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float) 
             return True
         executor.spin_once(timeout_sec=0.02)  # type: ignore[attr-defined]
     return predicate()
+
+
+@pytest.fixture(scope='session')
+def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small P-PSR model with a policy, learned from the paper-layout sample bag (a few seconds)."""
+    from ppsr_ros.evaluation import belief_experience, plan, reward_fn
+    from ppsr_ros.learning import PriorPSR
+    from ppsr_ros.model import PsrModel
+    from ppsr_ros.traces import load_episodes, make_traces
+
+    episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
+    traces = make_traces(episodes, 7)
+    est = PriorPSR(dim=4, n_basis=400, n_obs_centres=80, max_iter=60).fit(traces)
+    model = PsrModel.from_estimator(est, world='room', layout='paper', sources=[], training={'traces': len(traces)})
+    experience = belief_experience(model.make_filter(), traces, steps=3, rewards=reward_fn('room'))
+    model.attach_policy(experience, plan(experience, 'room'), plan_traces=len(traces), plan_steps=3)
+    return model.save(tmp_path_factory.mktemp('model') / 'small_room.npz')

@@ -13,7 +13,8 @@ from conftest import REPO, spin_until, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.topic]
 
-NODES = {'room_sim': 'room_sim', 'pen_sim': 'pen_sim', 'explorer': 'explorer', 'recorder': 'recorder'}
+NODES = {'room_sim': 'room_sim', 'pen_sim': 'pen_sim', 'explorer': 'explorer', 'recorder': 'recorder',
+         'belief_runtime': 'belief_runtime'}
 TOOLS = ['ppsr']
 
 
@@ -83,14 +84,16 @@ def test_tools_run_by_ros2run_resolution(workspace: Path, exe: str) -> None:
 
 
 @pytest.mark.parametrize('exe', sorted(NODES))
-def test_nodes_start_and_stop_cleanly(workspace: Path, exe: str, executor, processes, tmp_path: Path) -> None:
+def test_nodes_start_and_stop_cleanly(workspace: Path, exe: str, executor, processes, tmp_path: Path,
+                                      small_room_model: Path) -> None:
     import rclpy
 
     env = _sourced_env(workspace)
     path = _resolve(env, exe)
     assert path.is_relative_to(workspace / 'ppsr_ros' / 'lib' / 'ppsr_ros'), path
     ns = f'/layout_{exe}'
-    extra = ['-p', f'output:={tmp_path / "bag"}'] if exe == 'recorder' else []
+    extra = {'recorder': ['-p', f'output:={tmp_path / "bag"}'],
+             'belief_runtime': ['-p', f'model:={small_room_model}']}.get(exe, [])
     proc = processes.start(str(path), '--ros-args', '-r', f'__ns:={ns}', *extra,
                            env={k: env[k] for k in ('AMENT_PREFIX_PATH', 'PYTHONPATH', 'LD_LIBRARY_PATH')})
     probe = rclpy.create_node('layout_probe', context=executor.context)

@@ -1,0 +1,310 @@
+"""``belief_runtime``: filter live observations with a learned model and act by its policy.
+
+The node is the agent of a closed loop with a simulator (or a robot that follows the same stepping
+contract, DESIGN section 3). It starts each episode with the ``reset`` service (a given start state,
+or the simulator's own start policy), takes the episode's first observation (stamped after the reset
+request), and then, step after step: publishes ``belief`` and ``action`` (episode, step + 1), waits for
+the one observation stamped with that action's stamp, filters it, and decides again. An episode ends
+when the room's goal is in view (mean image colour within 0.2 of blue), after ``max_steps`` actions,
+or when ``episodes`` is reached; with ``episodes`` = 0 it runs until stopped. Like the offline
+evaluation, the first action of an episode is chosen from the average initial state and the first
+observation is not filtered (no action led to it), so the two paths choose the same actions.
+
+Bad input (DESIGN section 11) is rejected, counted by kind, logged (throttled) and never turned
+into an action: wrong encoding, size or step of an image; wrong array length or non-finite
+pressures; an observation whose stamp is not the pending action's (stale, out of order, or
+unsolicited: this also absorbs floods); a repeat of one already used. A belief the filter's guard
+had to reset is reported (counted, logged, and the ``Belief`` carries ``value`` NaN for that step).
+
+Filtering and the policy look-up run on a worker thread fed by a bounded queue; the executor thread
+only validates and hands over (STYLE item 4).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from ppsr_msgs.msg import Action, Belief, TactilePressures
+from ppsr_msgs.srv import Reset
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+
+from ppsr_ros.errors import ModelError, PpsrError
+from ppsr_ros.model import load_model
+from ppsr_ros.node_util import run_node, stamp_ns
+from ppsr_ros.qos import RELIABLE, SENSOR
+
+__all__ = ['RuntimeNode', 'main']
+
+_THROTTLE_S = 2.0
+REJECT_KINDS = ('encoding', 'size', 'non_finite', 'length', 'stamp', 'duplicate', 'queue_full')
+
+
+class RuntimeNode(Node):
+    """The runtime.
+
+    Parameters: ``model`` (model file, required), ``episodes`` (0 = run until stopped),
+    ``max_steps`` (100), ``start_states`` (flat list, one state per episode in turn; empty = the
+    simulator's start policy), ``stop_at_goal`` (true), ``reset_timeout`` (s, 5.0),
+    ``wait_for_subscribers`` (start only once ``action`` has this many subscribers, e.g. the simulator
+    and a recorder; 0 = at once).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('belief_runtime', **kwargs)
+        self.declare_parameter('model', '')
+        self.declare_parameter('episodes', 0)
+        self.declare_parameter('max_steps', 100)
+        self.declare_parameter('start_states', [0.0])
+        self.declare_parameter('stop_at_goal', True)
+        self.declare_parameter('reset_timeout', 5.0)
+        self.declare_parameter('wait_for_subscribers', 0)
+        path = str(self.get_parameter('model').value)
+        if not path:
+            raise PpsrError('parameter model (the model file) is required')
+        try:
+            self.model = load_model(path)
+            self.policy = self.model.policy()
+            self.policy.require_converged()
+        except ModelError as exc:
+            raise PpsrError(str(exc)) from exc
+        self.world = str(self.model.meta['world'])
+        self.obs_dim = int(self.model.meta['obs_dim'])
+        self.model_id = self.model.model_id
+        self.filter = self.model.make_filter()
+        self.episodes = int(self.get_parameter('episodes').value)
+        self.max_steps = int(self.get_parameter('max_steps').value)
+        self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
+        self.reset_timeout = float(self.get_parameter('reset_timeout').value)
+        self.wait_for = int(self.get_parameter('wait_for_subscribers').value)
+        self._settle_until: float | None = None
+        starts = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
+        state_dim = 3 if self.world == 'room' else 1
+        if starts.size <= 1 and not starts.any():
+            self.starts = np.zeros((0, state_dim))
+        elif starts.size % state_dim:
+            raise PpsrError(f'parameter start_states must hold {state_dim} values per episode, got {starts.size}')
+        else:
+            self.starts = starts.reshape(-1, state_dim)
+        if self.max_steps < 1 or self.episodes < 0:
+            raise PpsrError('max_steps must be >= 1 and episodes >= 0')
+        if self.world == 'room':
+            from sim_nodes.room import goal_mask
+
+            self._goal = lambda obs: bool(goal_mask(np.rint(obs * 255).astype(np.uint8).reshape(1, 10, 10, 3))[0])
+            self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR)
+        else:
+            self._goal = lambda obs: False
+            self.create_subscription(TactilePressures, 'tactile/pressures', self._on_pressures, SENSOR)
+        self._action_pub = self.create_publisher(Action, 'action', RELIABLE)
+        self._belief_pub = self.create_publisher(Belief, 'belief', RELIABLE)
+        self._reset = self.create_client(Reset, 'reset')
+
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
+        self.diverged = 0
+        self.done_episodes = 0
+        self.actions_sent = 0
+        self.done = False
+        self._lock = threading.Lock()
+        self._state = 'waiting'           # waiting -> resetting -> stepping -> ... -> done
+        self._episode = 0
+        self._step = 0
+        self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
+        self._reset_sent_ns = 0
+        self._first_obs: np.ndarray | None = None
+        self._reset_answered = False
+        self._reset_at = 0.0
+        self._work: queue.Queue[tuple[int, int, np.ndarray] | None] = queue.Queue(maxsize=8)
+        self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
+        self._worker.start()
+        self.create_timer(0.01, self._tick)
+        self.get_logger().info(f'model {path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
+                               f'id {self.model_id}) for the {self.world} world')
+
+    # -- episodes --------------------------------------------------------------------------------
+    def _tick(self) -> None:
+        with self._lock:
+            if self._state == 'waiting' and self._reset.service_is_ready() and self._subscribed():
+                self._start_episode()
+            elif self._state == 'resetting' and time.monotonic() - self._reset_at > self.reset_timeout:
+                self.get_logger().warning('reset timed out; retrying', throttle_duration_sec=_THROTTLE_S)
+                self._state = 'waiting'
+
+    def _subscribed(self) -> bool:
+        """Whether ``action`` has ``wait_for_subscribers`` subscribers (then a short settle time)."""
+        if self.wait_for <= 0:
+            return True
+        if self.count_subscribers('action') < self.wait_for:
+            return False
+        now = time.monotonic()
+        if self._settle_until is None:
+            self._settle_until = now + 0.5
+        return now >= self._settle_until
+
+    def _start_episode(self) -> None:
+        request = Reset.Request()
+        if len(self.starts):
+            request.state = [float(v) for v in self.starts[self.done_episodes % len(self.starts)]]
+        self._state = 'resetting'
+        self._first_obs = None
+        self._reset_answered = False
+        self._pending_stamp = None
+        self._reset_at = time.monotonic()
+        self._reset_sent_ns = self.get_clock().now().nanoseconds
+        self._reset.call_async(request).add_done_callback(self._on_reset_done)
+
+    def _on_reset_done(self, future: Any) -> None:
+        try:
+            response = future.result()
+        except Exception as exc:  # noqa: BLE001 -- any failed call is retried
+            response = None
+            self.get_logger().error(f'reset failed: {exc}', throttle_duration_sec=_THROTTLE_S)
+        with self._lock:
+            if self._state != 'resetting':
+                return
+            if response is None or not response.success:
+                self.get_logger().error(f'reset refused: {getattr(response, "message", "")}',
+                                        throttle_duration_sec=_THROTTLE_S)
+                self._state = 'waiting'
+                return
+            self._episode = int(response.episode)
+            self._step = 0
+            self._reset_answered = True
+            if self._first_obs is not None:
+                self._begin()
+
+    def _begin(self) -> None:
+        """The episode's first observation and the reset's answer are both in: act from beta_star."""
+        self._state = 'stepping'
+        self._enqueue(0, self._first_obs)  # type: ignore[arg-type]
+
+    def _finish_episode(self) -> None:
+        self.done_episodes += 1
+        if self.episodes and self.done_episodes >= self.episodes:
+            self._state = 'done'
+            self.done = True
+        else:
+            self._state = 'waiting'
+
+    # -- input -------------------------------------------------------------------------------------
+    def _reject(self, kind: str, why: str) -> None:
+        self.rejected[kind] += 1
+        self.get_logger().warning(f'rejected observation ({kind}): {why}; rejected so far {self.rejected}',
+                                  throttle_duration_sec=_THROTTLE_S)
+
+    def _on_image(self, msg: Image) -> None:
+        if msg.encoding != 'rgb8':
+            return self._reject('encoding', f'encoding {msg.encoding!r}, expected rgb8')
+        if msg.height * msg.width * 3 != self.obs_dim or msg.step != msg.width * 3 or len(msg.data) != self.obs_dim:
+            return self._reject('size', f'{msg.width}x{msg.height} (step {msg.step}, {len(msg.data)} bytes), '
+                                f'the model expects {self.obs_dim} values')
+        obs = np.frombuffer(bytes(msg.data), dtype=np.uint8).astype(np.float64) / 255.0
+        self._accept(stamp_ns(msg.header.stamp), obs)
+        return None
+
+    def _on_pressures(self, msg: TactilePressures) -> None:
+        obs = np.asarray(msg.pressures, dtype=np.float64)
+        if obs.size != self.obs_dim:
+            return self._reject('length', f'{obs.size} pressures, the model expects {self.obs_dim}')
+        if not np.isfinite(obs).all():
+            return self._reject('non_finite', 'NaN or inf in the pressures')
+        self._accept(stamp_ns(msg.header.stamp), obs)
+        return None
+
+    def _accept(self, stamp: int, obs: np.ndarray) -> None:
+        with self._lock:
+            if self._state == 'resetting' and self._pending_stamp is None:
+                if stamp < self._reset_sent_ns:
+                    return self._reject('stamp', 'older than the reset request')
+                if self._first_obs is not None:
+                    return self._reject('duplicate', 'a second first observation')
+                self._first_obs = obs
+                if self._reset_answered:
+                    self._begin()
+                return None
+            if self._state != 'stepping' or self._pending_stamp is None:
+                return self._reject('stamp', f'unsolicited observation (state {self._state})')
+            if stamp != self._pending_stamp:
+                return self._reject('stamp', f'stamp {stamp} is not the pending action\'s {self._pending_stamp}')
+            self._pending_stamp = None  # a repeat of this stamp is now rejected as unsolicited
+            self._enqueue(self._step, obs)
+        return None
+
+    def _enqueue(self, step: int, obs: np.ndarray) -> None:
+        try:
+            self._work.put_nowait((self._episode, step, obs))
+        except queue.Full:
+            self._reject('queue_full', 'the worker is behind')
+
+    # -- the worker: filter, decide, publish --------------------------------------------------------
+    def _work_loop(self) -> None:
+        while True:
+            item = self._work.get()
+            if item is None:
+                return
+            episode, step, obs = item
+            self._decide(episode, step, obs)
+
+    def _decide(self, episode: int, step: int, obs: np.ndarray) -> None:
+        ok = True
+        if step == 0:
+            self.filter.reset()
+        else:
+            ok = self.filter.update(self._last_action, obs)
+            if not ok:
+                self.diverged += 1
+                self.get_logger().warning(f'belief diverged in episode {episode} step {step}: reset to beta_star '
+                                          f'({self.diverged} so far)', throttle_duration_sec=_THROTTLE_S)
+        with self._lock:
+            if episode != self._episode or self._state != 'stepping':
+                return
+            if (self.stop_at_goal and self._goal(obs)) or step >= self.max_steps:
+                self._finish_episode()
+                return
+            action, value = self.policy.act(self.filter.belief[None, :])
+            index = int(action[0])
+            self._last_action = index
+            now = self.get_clock().now()
+            self._step = step + 1
+            self._pending_stamp = now.nanoseconds
+            belief = Belief(episode=episode, step=step, state=[float(v) for v in self.filter.belief], action=index,
+                            value=float(value[0]) if ok else float('nan'), model_id=self.model_id)
+            belief.header.stamp = now.to_msg()
+            msg = Action(episode=episode, step=step + 1, index=index)
+            msg.header.stamp = now.to_msg()
+            msg.header.frame_id = 'belief_runtime'
+            self._belief_pub.publish(belief)
+            self._action_pub.publish(msg)
+            self.actions_sent += 1
+
+    _last_action = 0
+
+    def report(self) -> dict[str, Any]:
+        """Counts for the log when the node stops."""
+        return {'episodes': self.done_episodes, 'actions': self.actions_sent, 'rejected': dict(self.rejected),
+                'diverged': self.diverged, 'filter_resets': self.filter.resets}
+
+    def stop(self) -> None:
+        """Stop the worker thread."""
+        self._work.put(None)
+        self._worker.join(timeout=2.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run ``belief_runtime`` until its episodes are done (exit 0) or SIGINT/SIGTERM."""
+
+    def on_exit(node: RuntimeNode) -> int:
+        node.stop()
+        print('belief_runtime stopped: ' + json.dumps(node.report()), flush=True)
+        return 0
+
+    return run_node(lambda: RuntimeNode(), args, finished=lambda n: n.done, on_exit=on_exit)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,153 @@
+"""belief_runtime against room_sim over DDS: the ROS path acts exactly like the offline path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import spin_until
+
+from ppsr_ros.evaluation import evaluate_agent
+from ppsr_ros.model import load_model
+from sim_nodes.room import RoomWorld, goal_mask
+
+pytestmark = [pytest.mark.topic]
+MAX_STEPS = 25
+
+
+@pytest.fixture
+def model_path(small_room_model: Path) -> Path:
+    return small_room_model
+
+
+def _offline(model_path: Path, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    model = load_model(model_path)
+    stats, actions = evaluate_agent('belief', world='room', layout='paper', episodes=len(starts), seed=0,
+                                    max_steps=MAX_STEPS, policy=model.policy(), filt=model.make_filter(),
+                                    record_actions=True, starts=starts)
+    return actions, stats.success
+
+
+def _choose_starts(model_path: Path) -> np.ndarray:
+    """Deterministic: the first 2 successes and 2 failures of the offline agent among seeded starts."""
+    candidates = RoomWorld().sample_poses(np.random.default_rng(2024), 60)
+    candidates[:30, :2] = np.clip(candidates[:30, :2], 0, None)
+    candidates[:30, 1] = np.maximum(candidates[:30, 1], 33.0)  # half of them near the blue wall
+    _, success = _offline(model_path, candidates)
+    ok, bad = np.flatnonzero(success)[:2], np.flatnonzero(~success)[:2]
+    assert len(ok) >= 1 and len(bad) >= 1, success
+    return candidates[np.concatenate([ok, bad])]
+
+
+def _collector(executor, ns: str):
+    import rclpy
+    from ppsr_msgs.msg import Action, Belief, GroundTruth
+
+    from ppsr_ros.qos import RELIABLE
+
+    node = rclpy.create_node('runtime_probe', context=executor.context)
+    executor.add_node(node)
+    got: dict[str, list] = {'action': [], 'gt': [], 'belief': []}
+    node.create_subscription(Action, f'{ns}/action', got['action'].append, RELIABLE)
+    node.create_subscription(GroundTruth, f'{ns}/ground_truth', got['gt'].append, RELIABLE)
+    node.create_subscription(Belief, f'{ns}/belief', got['belief'].append, RELIABLE)
+    return node, got
+
+
+def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: int) -> list[str]:
+    flat = ', '.join(repr(float(v)) for v in starts.ravel())
+    return ['--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={model_path}', '-p', f'episodes:={len(starts)}',
+            '-p', f'max_steps:={MAX_STEPS}', '-p', f'start_states:=[{flat}]',
+            '-p', f'wait_for_subscribers:={subscribers}']
+
+
+def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, processes) -> None:
+    starts = _choose_starts(model_path)
+    offline, success = _offline(model_path, starts)
+    ns = '/runtime_eq'
+    _, got = _collector(executor, ns)
+    sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
+    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 2))
+    assert spin_until(executor, lambda: runtime.poll() is not None, timeout=90.0), processes.log(runtime)
+    assert runtime.returncode == 0, processes.log(runtime)
+    spin_until(executor, lambda: False, timeout=0.5)
+    processes.stop(sim)
+    episodes = sorted({a.episode for a in got['action']})
+    assert len(episodes) == len(starts)
+    world = RoomWorld()
+    for i, e in enumerate(episodes):
+        live = [a.index for a in sorted((a for a in got['action'] if a.episode == e), key=lambda a: a.step)]
+        expected = [int(a) for a in offline[i] if a >= 0]
+        assert live == expected, (i, live, expected)
+        last = max((g for g in got['gt'] if g.episode == e), key=lambda g: g.step)
+        reached = bool(goal_mask(world.render(np.array([last.state]))))
+        assert reached == bool(success[i]), i
+    beliefs = got['belief']
+    assert beliefs and all(len(b.state) == 4 and np.isfinite(b.state).all() for b in beliefs)
+    assert len({b.model_id for b in beliefs}) == 1
+    assert '"rejected": {"encoding": 0, "size": 0' in processes.log(runtime)
+
+
+def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, processes) -> None:
+    from ppsr_msgs.msg import Action
+    from ppsr_msgs.srv import Reset
+    from sensor_msgs.msg import Image
+
+    from ppsr_ros.node_util import time_from_ns
+    from ppsr_ros.qos import RELIABLE, SENSOR
+
+    ns = '/runtime_bad'
+    node, got = _collector(executor, ns)
+    image_pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
+    actions: list = []
+    node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
+    # a fake simulator that never answers steps: only the test's messages reach the runtime
+    reset_count = [0]
+
+    def on_reset(request, response):  # noqa: ANN001, ANN202
+        reset_count[0] += 1
+        response.success, response.episode = True, reset_count[0]
+        return response
+
+    node.create_service(Reset, f'{ns}/reset', on_reset)
+    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, np.array([[22.5, 30.0, 1.0]]), 1))
+    assert spin_until(executor, lambda: reset_count[0] >= 1 and image_pub.get_subscription_count() > 0,
+                      timeout=30.0), processes.log(runtime)
+
+    def image(stamp_ns: int, *, encoding: str = 'rgb8', size: int = 10, data: bytes | None = None) -> Image:
+        msg = Image(height=size, width=size, encoding=encoding, step=size * 3)
+        msg.data = data if data is not None else bytes(size * size * 3)
+        msg.header.stamp = time_from_ns(stamp_ns)
+        return msg
+
+    good = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
+    now = node.get_clock().now().nanoseconds
+    bad = [image(now + 10, encoding='bgr8'), image(now + 11, size=8), image(now + 12, encoding='mono8'),
+           image(1)]  # an image from long before the reset: stale
+    for msg in bad:
+        image_pub.publish(msg)
+        spin_until(executor, lambda: False, timeout=0.05)
+    spin_until(executor, lambda: False, timeout=0.5)
+    assert actions == []                                   # nothing acted on
+    image_pub.publish(image(node.get_clock().now().nanoseconds, data=good))  # the episode's first image
+    assert spin_until(executor, lambda: len(actions) == 1, timeout=10.0), processes.log(runtime)
+    first = actions[0]
+    assert (first.step, first.episode) == (1, 1)
+    for i in range(200):                                   # a flood of unsolicited images
+        image_pub.publish(image(node.get_clock().now().nanoseconds + i, data=good))
+    spin_until(executor, lambda: False, timeout=1.0)
+    assert len(actions) == 1                               # none of them became an action
+    stamp = first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
+    image_pub.publish(image(stamp, data=good))             # the answer to the pending action: served
+    assert spin_until(executor, lambda: len(actions) == 2, timeout=10.0), processes.log(runtime)
+    assert actions[1].step == 2
+    assert processes.stop(runtime) == 0
+    log = processes.log(runtime)
+    report = log[log.index('belief_runtime stopped: '):].split(': ', 1)[1].splitlines()[0]
+    import json
+
+    rejected = json.loads(report)['rejected']
+    # the flood is partly dropped by the sensor-data QoS (keep last 5) before it reaches the node;
+    # every one that does arrive is rejected
+    assert rejected['encoding'] >= 2 and rejected['size'] >= 1 and rejected['stamp'] >= 2, rejected
