@@ -276,63 +276,20 @@ def cmd_train(args: argparse.Namespace) -> int:
 # -- evaluate -------------------------------------------------------------------------------------
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Closed-loop evaluation of models against the random agent and the true-pose oracle."""
-    import itertools
     import json
 
-    from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
+    from ppsr_ros.evaluation import run_evaluation
     from ppsr_ros.model import load_model
 
-    models = [(Path(p), load_model(p)) for p in args.models]
-    worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}
-    if len(worlds) != 1:
-        raise PpsrError(f'the models are of different worlds/layouts: {sorted(worlds)}')
-    world, layout = worlds.pop()
-    if args.layout:
-        layout = args.layout
-    for path, m in models:
-        if not m.has_policy:
-            raise PpsrError(f'{path}: has no policy (trained with --no-plan)')
-        m.policy().require_converged()
-    common = dict(world=world, layout=layout, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps)
-    rows: list[dict[str, object]] = []
-    started = time.monotonic()
+    models = [(Path(p).stem, load_model(p)) for p in args.models]
 
-    def add(name: str, method: str, dims: list[int], stats) -> None:  # noqa: ANN001
-        row = {'name': name, 'method': method, 'dims': dims, **stats.summary()}
-        rows.append(row)
-        print(f'{name:28s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
-              f'success {row["success_rate"]:5.1%}  reward {row["mean_reward"]:9.1f}', flush=True)
+    def show(row: dict[str, object]) -> None:
+        print(f'{row["name"]:32s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
+              f'success {row["success_rate"]:6.1%}  reward {row["mean_reward"]:9.1f}', flush=True)
 
-    add('random', 'random', [], evaluate_agent('random', **common)[0])
-    # the oracle: the same planner on the true pose, with as many belief points as the largest model
-    n_plan = max(int(m.meta['policy']['plan_traces']) for _, m in models)
-    steps = max(int(m.meta['policy']['plan_steps']) for _, m in models)
-    sim = simulate_traces(world, n_plan, steps, layout=layout, seed=args.seed + 1)
-    metric = 'room' if world == 'room' else 'pen'
-    oracle = plan(oracle_experience(sim, steps=steps, rewards=reward_fn(world, layout), metric=metric), world)
-    oracle.require_converged()
-    add('oracle (true pose)', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0])
-    for path, m in models:
-        method, d = m.meta['method'], int(m.meta['dim'])
-        filt = m.make_filter()
-        stats, _ = evaluate_agent('belief', policy=m.policy(), filt=filt, **common)
-        add(f'{method} d={d} ({path.stem})', method, list(range(d)), stats)
-        if args.subsets:
-            # subsets are chosen on episodes other than the reported ones (seed + 1000)
-            select = dict(common, seed=args.seed + 1000, episodes=max(args.episodes // 4, 100))
-            best = None
-            for r in range(1, d + 1):
-                for dims in itertools.combinations(range(d), r):
-                    pol = plan(m.experience(), world, dims=dims)
-                    s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=dims, **select)
-                    if best is None or s.summary()['mean_steps'] < best[0]:
-                        best = (s.summary()['mean_steps'], list(dims), pol)
-            assert best is not None
-            stats, _ = evaluate_agent('belief', policy=best[2], filt=m.make_filter(), dims=best[1], **common)
-            add(f'{method} best subset {best[1]}', method, best[1], stats)
-    result = {'world': world, 'layout': layout, 'episodes': args.episodes, 'max_steps': args.max_steps,
-              'seed': args.seed, 'models': [str(p) for p, _ in models], 'agents': rows,
-              'seconds': time.monotonic() - started}
+    result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
+                            layout=args.layout, subsets=args.subsets, report=show)
+    result['models'] = list(args.models)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(result, indent=2) + '\n')

@@ -8,8 +8,11 @@ failed episode counts ``max_steps`` (so means are lower bounds of the true means
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +24,7 @@ from sim_nodes import pen as pen_world
 from sim_nodes import room as room_world
 
 __all__ = ['EpisodeStats', 'belief_experience', 'evaluate_agent', 'make_env', 'oracle_experience', 'plan',
-           'reward_fn', 'simulate_traces', 'NOOP']
+           'reward_fn', 'run_evaluation', 'simulate_traces', 'NOOP']
 
 FloatArray = NDArray[np.float64]
 #: the room's no-op (no translation, no turn), excluded from greedy policies (FINDINGS item 4)
@@ -188,3 +191,75 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         if filt is not None and beliefs is not None:
             beliefs, _ = filt.update_batch(beliefs, actions, obs)
     return EpisodeStats(steps, done, total), taken
+
+
+def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,
+                   layout: str | None = None, subsets: bool = False,
+                   report: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """The evaluation of DESIGN section 9 for some models (``(name, PsrModel)`` pairs).
+
+    Rows: the random agent; the oracle (the same planner on the true pose, with as many belief points
+    as the largest model: the planner's ceiling); each model. With ``subsets``: each model's first-k
+    coordinates (k = 1..d, re-planned on them) and the best of all coordinate subsets, chosen on
+    other episodes (seed + 1000) and reported on these.
+
+    Raises:
+        PpsrError: for models of different worlds, without a policy, or with an unconverged one.
+    """
+    from ppsr_ros.errors import PpsrError
+
+    show = report or (lambda row: None)
+    worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}
+    if len(worlds) != 1:
+        raise PpsrError(f'the models are of different worlds/layouts: {sorted(worlds)}')
+    world, model_layout = worlds.pop()
+    layout = layout or model_layout
+    for name, m in models:
+        if not m.has_policy:
+            raise PpsrError(f'{name}: has no policy (trained with --no-plan)')
+        m.policy().require_converged()
+    common = dict(world=world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps)
+    rows: list[dict[str, Any]] = []
+    started = time.monotonic()
+
+    def add(name: str, method: str, dims: list[int], stats: EpisodeStats, **extra: Any) -> None:
+        row = {'name': name, 'method': method, 'dims': dims, **stats.summary(), **extra}
+        rows.append(row)
+        show(row)
+
+    add('random', 'random', [], evaluate_agent('random', **common)[0])
+    n_plan = max(int(m.meta['policy']['plan_traces']) for _, m in models)
+    steps = max(int(m.meta['policy']['plan_steps']) for _, m in models)
+    sim = simulate_traces(world, n_plan, steps, layout=layout, seed=seed + 1)
+    oracle = plan(oracle_experience(sim, steps=steps, rewards=reward_fn(world, layout),
+                                    metric='room' if world == 'room' else 'pen'), world)
+    oracle.require_converged()
+    add('oracle (true pose)', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0],
+        belief_points=len(oracle.actions))
+    for name, m in models:
+        method, d = m.meta['method'], int(m.meta['dim'])
+        stats, _ = evaluate_agent('belief', policy=m.policy(), filt=m.make_filter(), **common)
+        add(f'{method} d={d} ({name})', method, list(range(d)), stats, model=name)
+        if not subsets:
+            continue
+        for k in range(1, d):
+            dims = list(range(k))
+            pol = plan(m.experience(), world, dims=dims)
+            s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=dims, **common)
+            add(f'{method} dims 1..{k} ({name})', method, dims, s, model=name)
+        select = dict(common, seed=seed + 1000, episodes=max(episodes // 10, 200))
+        best: tuple[float, list[int]] | None = None
+        for r in range(1, d + 1):
+            for combo in itertools.combinations(range(d), r):
+                pol = plan(m.experience(), world, dims=combo)
+                s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=combo, **select)
+                score = s.summary()['mean_steps']
+                if best is None or score < best[0]:
+                    best = (score, list(combo))
+        assert best is not None
+        pol = plan(m.experience(), world, dims=best[1])
+        s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=best[1], **common)
+        add(f'{method} best subset {[i + 1 for i in best[1]]} ({name})', method, best[1], s, model=name,
+            selected_on={'seed': seed + 1000, 'episodes': select['episodes'], 'mean_steps': best[0]})
+    return {'world': world, 'layout': layout, 'episodes': episodes, 'max_steps': max_steps, 'seed': seed,
+            'agents': rows, 'seconds': time.monotonic() - started}

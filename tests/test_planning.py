@@ -1,0 +1,92 @@
+"""Planning: value iteration against an exactly solvable chain, refusal of unconverged policies,
+the closed loop, and ``ppsr evaluate``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppsr_ros.errors import ModelError
+from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
+from ppsr_ros.model import load_model
+from ppsr_ros.planning import Transitions, value_iteration
+
+GAMMA = 0.9
+
+
+def _chain() -> Transitions:
+    """Positions 0..10 on a line; action 0 steps left, 1 right; reaching 10 pays 100 and ends."""
+    xs, acts, rs, nxt, term = [], [], [], [], []
+    for x in range(10):
+        for a, step in ((0, -1), (1, 1)):
+            y = min(max(x + step, 0), 10)
+            xs.append([x])
+            acts.append(a)
+            rs.append(100.0 if y == 10 else 0.0)
+            nxt.append([y])
+            term.append(y == 10)
+    return Transitions(np.array(xs, float), np.array(acts), np.array(rs), np.array(nxt, float), np.array(term))
+
+
+def test_value_iteration_matches_the_exact_values_of_a_chain() -> None:
+    policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9)
+    assert policy.converged and policy.iterations < 100
+    q = policy.q_values(np.arange(10, dtype=float)[:, None])
+    exact_right = 100.0 * GAMMA ** (9 - np.arange(10))       # go right until 10
+    assert np.allclose(q[:, 1], exact_right, atol=1e-6)
+    exact_left = np.r_[GAMMA * exact_right[0], GAMMA * exact_right[:-1]]  # one step back first
+    assert np.allclose(q[:, 0], exact_left, atol=1e-6)
+    actions, values = policy.act(np.arange(10, dtype=float)[:, None])
+    assert (actions == 1).all() and np.allclose(values, exact_right, atol=1e-6)
+
+
+def test_unconverged_policy_is_refused() -> None:
+    policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9, max_iter=3)
+    assert not policy.converged and policy.iterations == 3
+    with pytest.raises(ModelError, match='did not converge'):
+        policy.require_converged()
+
+
+def test_allowed_actions_exclude_the_noop_in_the_room() -> None:
+    sim = simulate_traces('room', 400, 3, seed=1)
+    policy = plan(oracle_experience(sim, steps=3, rewards=reward_fn('room'), metric='room'), 'room')
+    assert 1 not in policy.allowed.tolist()
+    actions, _ = policy.act(np.random.default_rng(0).normal(size=(50, 4)))
+    assert (actions != 1).all()
+
+
+def test_oracle_beats_random_in_the_closed_loop() -> None:
+    sim = simulate_traces('room', 8000, 3, seed=1)
+    oracle = plan(oracle_experience(sim, steps=3, rewards=reward_fn('room'), metric='room'), 'room')
+    common = dict(world='room', layout='paper', episodes=400, seed=3, max_steps=60)
+    rand, _ = evaluate_agent('random', **common)
+    orc, _ = evaluate_agent('oracle', policy=oracle, **common)
+    assert orc.success.mean() > rand.success.mean() + 0.15
+    assert orc.reward.mean() > rand.reward.mean()
+    # steps are the action count up to the goal, the cap when it is not reached
+    assert ((orc.steps == 60) | orc.success).all() and (orc.steps[orc.success] <= 60).all()
+
+
+def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_path: Path) -> None:
+    out = tmp_path / 'eval.json'
+    done = subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'evaluate', str(small_room_model), '--episodes', '150',
+                           '--max-steps', '30', '--subsets', '--json', str(out), '--figures', str(tmp_path / 'fig')],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    assert (result['world'], result['layout'], result['episodes'], result['max_steps']) == ('room', 'paper', 150, 30)
+    methods = [a['method'] for a in result['agents']]
+    assert methods == ['random', 'oracle'] + ['ppsr'] * 5   # full model, dims 1..k for k < 4, best subset
+    assert [a['dims'] for a in result['agents'][3:6]] == [[0], [0, 1], [0, 1, 2]]
+    best = result['agents'][-1]
+    assert best['selected_on']['seed'] != result['seed']     # chosen on other episodes
+    for a in result['agents']:
+        assert set(a) >= {'name', 'method', 'dims', 'mean_steps', 'median_steps', 'success_rate', 'mean_reward'}
+        assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30
+    assert (tmp_path / 'fig' / 'steps_room_paper.png').stat().st_size > 1000
+    assert load_model(small_room_model).policy().converged
