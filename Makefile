@@ -3,6 +3,7 @@
 #   make setup   create/reuse .venv, install the pinned requirements, build ppsr_msgs into it,
 #                install ppsr_ros (editable)
 #   make test    setup + the whole test suite, DDS confined to loopback on a domain of the run's own
+#   make demo    record, learn, plan, evaluate and drive the robot live (PRESET=default|paper|tiny)
 #
 # Re-running is cheap: each step leaves a stamp in .venv and reruns only when its inputs changed.
 
@@ -21,8 +22,9 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
 PYTEST_ARGS ?=
+PRESET ?= default
 
-.PHONY: setup test lint clean-venv
+.PHONY: setup test lint demo clean-venv
 
 setup: $(VENV)/.stamp-pkg
 
@@ -53,6 +55,9 @@ $(VENV)/.stamp-pkg: $(PKG_SRC) $(VENV)/.stamp-msgs
 test: setup
 	@echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE"
 	$(VPY) -m pytest $(PYTEST_ARGS)
+
+demo: setup
+	$(VPY) -m ppsr_ros.demo --preset $(PRESET)
 
 lint: setup
 	$(VENV)/bin/ruff check ppsr_ros sim_nodes benchmarks tests

@@ -1,0 +1,226 @@
+"""``make demo``: record, learn, plan, evaluate and drive the robot live, then write a report.
+
+    python -m ppsr_ros.demo [--preset default|paper|tiny] [--out results/demo]
+
+Stages (each shows its progress and time):
+
+1. record room episodes with the real nodes over DDS (``ppsr record``: room_sim + explorer + recorder);
+2. train a spectral and a P-PSR model from that bag (``ppsr train``, policy included);
+3. evaluate both in the vectorised closed loop beside the random agent and the true-pose oracle;
+4. run ``room_sim`` + ``belief_runtime`` live for a few episodes from fixed start poses;
+5. write ``<out>/README.md`` (the table of DESIGN section 9, the live episodes) and PNG figures.
+
+Ctrl-C stops every process it started; a bag interrupted mid-recording stays ``*.partial`` and a
+model is only ever written whole (temporary name, then rename), so nothing half-made is presented as
+complete. The output folder is replaced at the start of a run (its previous report is moved aside to
+``<out>.previous``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ['PRESETS', 'main']
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # scaled to finish in a few minutes on 2 cores
+    'default': {'episodes': 300, 'steps': 20, 'basis': 1000, 'centres': 200, 'traces': 5000, 'iters': 300,
+                'eval_episodes': 2000, 'max_steps': 100, 'live_episodes': 3},
+    # the paper's sizes (5000 traces x 7 steps, 2000 basis, 500 centres, 10,000 evaluation episodes)
+    'paper': {'episodes': 1000, 'steps': 25, 'basis': 2000, 'centres': 500, 'traces': 5000, 'iters': 300,
+              'eval_episodes': 10000, 'max_steps': 100, 'live_episodes': 5},
+    # seconds: what the test suite runs
+    'tiny': {'episodes': 40, 'steps': 12, 'basis': 200, 'centres': 40, 'traces': 400, 'iters': 30,
+             'eval_episodes': 100, 'max_steps': 25, 'live_episodes': 2},
+}
+LIVE_STARTS = np.array([[22.5, 36.0, 1.3], [12.0, 40.0, 0.3], [35.0, 38.0, 2.6], [40.0, 10.0, 1.6],
+                        [6.0, 30.0, 0.8]])
+
+
+def _stage(name: str):  # noqa: ANN202
+    class Stage:
+        def __enter__(self) -> Stage:
+            self.t = time.monotonic()
+            print(f'\n== {name}', flush=True)
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            self.seconds = time.monotonic() - self.t
+            if exc[0] is None:
+                print(f'== {name}: done in {self.seconds:.1f} s', flush=True)
+
+    return Stage()
+
+
+def _run(cmd: list[str]) -> None:
+    """Run a ``ppsr`` step in its own process; its output goes to the terminal."""
+    proc = subprocess.Popen(cmd)
+    try:
+        code = proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+        raise
+    if code != 0:
+        raise SystemExit(f'demo: step failed (exit {code}): {" ".join(cmd)}')
+
+
+def _live(model: Path, starts: np.ndarray, max_steps: int, log_dir: Path) -> list[dict[str, Any]]:
+    """room_sim + belief_runtime as separate processes; episodes read back from a recording."""
+    from ppsr_ros.traces import load_episodes
+    from sim_nodes.room import RoomWorld, goal_mask
+
+    ns = '/demo_live'
+    bag = log_dir / 'live_bag'
+    flat = '[' + ', '.join(repr(float(v)) for v in starts.ravel()) + ']'
+    py = sys.executable
+    procs = []
+    logs = []
+    try:
+        for name, cmd in (
+            ('room_sim', [py, '-m', 'sim_nodes.room_node', '--ros-args', '-r', f'__ns:={ns}']),
+            ('recorder', [py, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={ns}',
+                          '-p', f'output:={bag}', '-p', "topics:=['action', 'ground_truth', 'camera/image_raw']"]),
+        ):
+            logs.append(open(log_dir / f'{name}.log', 'wb'))  # noqa: SIM115 (closed below)
+            procs.append(subprocess.Popen(cmd, stdout=logs[-1], stderr=subprocess.STDOUT))
+        logs.append(open(log_dir / 'belief_runtime.log', 'wb'))  # noqa: SIM115
+        runtime = subprocess.Popen([py, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', f'__ns:={ns}',
+                                    '-p', f'model:={model}', '-p', f'episodes:={len(starts)}',
+                                    '-p', f'max_steps:={max_steps}', '-p', f'start_states:={flat}',
+                                    '-p', 'wait_for_subscribers:=2'], stdout=logs[-1], stderr=subprocess.STDOUT)
+        procs.append(runtime)
+        code = runtime.wait(timeout=60 + 2 * max_steps * len(starts))
+        if code != 0:
+            raise SystemExit(f'demo: belief_runtime failed (exit {code}); see {log_dir / "belief_runtime.log"}')
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        for f in logs:
+            f.close()
+    episodes, _ = load_episodes([bag], 'room', min_steps=0)
+    world = RoomWorld()
+    out = []
+    for ep in episodes:
+        reached = bool(goal_mask(world.render(ep.states[-1:]))[0])
+        out.append({'episode': int(ep.episode), 'start': [round(float(v), 2) for v in ep.states[0]],
+                    'steps': int(len(ep.actions)), 'reached_goal': reached,
+                    'actions': ep.actions.tolist()})
+        print(f'  live episode {ep.episode}: start {out[-1]["start"]}, {len(ep.actions)} actions, '
+              f'{"reached the goal" if reached else "did not reach the goal"}', flush=True)
+    return out
+
+
+def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any], live: dict[str, list],
+            timings: dict[str, float], figures: list[Path]) -> Path:
+    lines = [f'# ppsr_ros demo report (preset `{preset}`)', '',
+             f'Recorded {cfg["episodes"]} room episodes x {cfg["steps"]} random actions with the real nodes, trained a '
+             f'spectral TPSR and a P-PSR (d = 5, {cfg["basis"]} basis functions, {cfg["centres"]} observation '
+             f'centres, at most {cfg["traces"]} traces of 7 steps), planned by value iteration on belief points and '
+             f'evaluated on {result["episodes"]} random starts (cap {result["max_steps"]} steps).', '',
+             '| agent | mean steps | median steps | success | mean reward |', '| --- | --- | --- | --- | --- |']
+    for a in result['agents']:
+        lines.append(f'| {a["name"]} | {a["mean_steps"]:.1f} | {a["median_steps"]:.1f} | {100 * a["success_rate"]:.1f} % '
+                     f'| {a["mean_reward"]:.1f} |')
+    lines += ['', '## Live: room_sim + belief_runtime over DDS', '']
+    for method, eps in live.items():
+        for e in eps:
+            lines.append(f'- {method}: start {e["start"]}, {e["steps"]} actions, '
+                         f'{"**reached the goal**" if e["reached_goal"] else "did not reach the goal"}')
+    lines += ['', '## Figures', ''] + [f'![{f.stem}]({f.name})' for f in figures]
+    lines += ['', '## Time per stage', ''] + [f'- {k}: {v:.1f} s' for k, v in timings.items()]
+    lines += ['', 'One run, one seed: see `results/evaluation/` for the paper-size comparison over several seeds.']
+    path = out / 'README.md'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='ppsr demo', description=__doc__.splitlines()[0])
+    parser.add_argument('--preset', choices=sorted(PRESETS), default=os.environ.get('PRESET') or 'default')
+    parser.add_argument('--out', default='results/demo')
+    parser.add_argument('--seed', type=int, default=0)
+    args = parser.parse_args(argv)
+    cfg = PRESETS[args.preset]
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+    out = Path(args.out)
+    if out.exists():
+        previous = out.with_name(out.name + '.previous')
+        shutil.rmtree(previous, ignore_errors=True)
+        out.rename(previous)
+    out.mkdir(parents=True)
+    work = out / 'work'
+    work.mkdir()
+    ppsr = [sys.executable, '-m', 'ppsr_ros.cli']
+    timings: dict[str, float] = {}
+    started = time.monotonic()
+    try:
+        with _stage('1/5 record room episodes (room_sim + explorer + recorder over DDS)') as s:
+            bag = work / 'room_bag'
+            _run(ppsr + ['record', '--world', 'room', '--traces', str(cfg['episodes']), '--steps', str(cfg['steps']),
+                         '--seed', str(args.seed), '--out', str(bag)])
+        timings['record'] = s.seconds
+        models = {}
+        with _stage('2/5 train spectral and P-PSR (with their policies)') as s:
+            for method in ('spectral', 'ppsr'):
+                models[method] = work / f'{method}.npz'
+                _run(ppsr + ['train', str(bag), '--method', method, '--dim', '5', '--out', str(models[method]),
+                             '--basis', str(cfg['basis']), '--obs-centres', str(cfg['centres']),
+                             '--traces', str(cfg['traces']), '--iters', str(cfg['iters']), '--seed', str(args.seed)])
+        timings['train'] = s.seconds
+        with _stage('3/5 evaluate: random, oracle, spectral, P-PSR') as s:
+            from ppsr_ros.evaluation import run_evaluation
+            from ppsr_ros.figures import bars, embedding
+            from ppsr_ros.model import load_model
+
+            loaded = [(m, load_model(p)) for m, p in models.items()]
+            result = run_evaluation(loaded, episodes=cfg['eval_episodes'], seed=args.seed + 100,
+                                    max_steps=cfg['max_steps'],
+                                    report=lambda r: print(f'  {r["name"]:28s} mean steps {r["mean_steps"]:6.1f}  '
+                                                           f'success {r["success_rate"]:6.1%}', flush=True))
+            (out / 'evaluation.json').write_text(json.dumps(result, indent=2) + '\n')
+            figures = [bars(result, out)]
+            from ppsr_ros.traces import load_episodes, make_traces
+
+            episodes, _ = load_episodes([bag], 'room')
+            traces = make_traces(episodes, 7)
+            figures += [embedding(m, traces, out / f'embedding_{name}.png', title=name) for name, m in loaded]
+        timings['evaluate'] = s.seconds
+        live: dict[str, list] = {}
+        with _stage('4/5 live: room_sim + belief_runtime') as s:
+            for method, path in models.items():
+                log_dir = work / f'live_{method}'
+                log_dir.mkdir()
+                print(f'  {method}:', flush=True)
+                live[method] = _live(path, LIVE_STARTS[:cfg['live_episodes']], cfg['max_steps'], log_dir)
+        timings['live'] = s.seconds
+        with _stage('5/5 report') as s:
+            timings['total'] = time.monotonic() - started
+            report = _report(out, args.preset, cfg, result, live, timings, figures)
+        print(f'\nreport: {report}  ({timings["total"]:.0f} s in all)')
+        return 0
+    except KeyboardInterrupt:
+        print('\ndemo interrupted: every process it started is stopped; nothing unfinished is presented as '
+              f'complete (a partial recording stays *.partial under {work})', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

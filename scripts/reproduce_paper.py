@@ -1,0 +1,162 @@
+"""Reproduce the paper's planning comparison (Fig. 5) at its sizes, with several training seeds.
+
+    python scripts/reproduce_paper.py --bag paper=BAG --bag swapped=BAG [--seeds 0 1 2] [--episodes 10000]
+
+For each layout and training seed: ``ppsr train`` a spectral and a P-PSR model (d = 5, m = 20,
+5000 traces of 7 steps, 2000 basis functions, 500 observation centres, belief points from 5000
+traces x 3 steps), then the closed-loop evaluation of ``ppsr evaluate --subsets`` on 10,000 random
+starts (subsets chosen on other episodes), and the belief quality: how well the true pose can be
+recovered (10-NN regression, R^2) from the filtered belief, against the same from the raw last 3
+observations. Writes ``results/evaluation/<layout>_seed<s>.json`` and ``results/evaluation/README.md``.
+Models go to ``results/tmp/`` (not committed; rebuild them with this script).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
+from ppsr_ros.model import load_model  # noqa: E402
+
+OUT = ROOT / 'results' / 'evaluation'
+TMP = ROOT / 'results' / 'tmp'
+
+
+def r2(pred: np.ndarray, true: np.ndarray) -> float:
+    return float(1.0 - ((pred - true) ** 2).sum() / ((true - true.mean(0)) ** 2).sum())
+
+
+def belief_quality(model, layout: str, seed: int) -> dict[str, float]:  # noqa: ANN001
+    """R^2 of 10-NN pose regression from the filtered belief vs from the raw last 3 images."""
+    train, test = (simulate_traces('room', 3000, 10, layout=layout, seed=seed + s) for s in (500, 600))
+
+    def beliefs(traces):  # noqa: ANN001, ANN202
+        f = model.make_filter()
+        b = np.tile(f.initial, (len(traces), 1))
+        for t in range(traces.actions.shape[1]):
+            b, _ = f.update_batch(b, traces.actions[:, t], traces.observations[:, t + 1])
+        return b
+
+    def raw(traces):  # noqa: ANN001, ANN202
+        return traces.observations[:, -3:].reshape(len(traces), -1)
+
+    out = {}
+    for name, feat in (('belief', beliefs), ('last_3_images', raw)):
+        x_tr, x_te = feat(train), feat(test)
+        sd = x_tr.std(0) + 1e-12
+        _, nn = cKDTree(x_tr / sd).query(x_te / sd, k=10)
+        s_tr, s_te = train.states[:, -1], test.states[:, -1]
+        pos = r2(s_tr[nn][:, :, :2].mean(1), s_te[:, :2])
+        head_tr = np.stack([np.cos(s_tr[:, 2]), np.sin(s_tr[:, 2])], 1)
+        head_te = np.stack([np.cos(s_te[:, 2]), np.sin(s_te[:, 2])], 1)
+        out[f'{name}_position_r2'] = pos
+        out[f'{name}_heading_r2'] = r2(head_tr[nn].mean(1), head_te)
+    return out
+
+
+def train(bag: Path, method: str, seed: int, out: Path) -> float:
+    t = time.monotonic()
+    cmd = [sys.executable, '-m', 'ppsr_ros.cli', 'train', str(bag), '--method', method, '--dim', '5',
+           '--traces', '5000', '--seed', str(seed), '--out', str(out), '--force', '--quiet']
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f'training failed: {done.stderr}')
+    return time.monotonic() - t
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--bag', action='append', required=True, help='LAYOUT=BAG, once per layout')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    parser.add_argument('--episodes', type=int, default=10000)
+    parser.add_argument('--max-steps', type=int, default=100)
+    args = parser.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
+    TMP.mkdir(parents=True, exist_ok=True)
+    for spec in args.bag:
+        layout, bag = spec.split('=', 1)
+        for seed in args.seeds:
+            models = []
+            for method in ('spectral', 'ppsr'):
+                path = TMP / f'{layout}_{method}_seed{seed}.npz'
+                seconds = train(Path(bag), method, seed, path)
+                models.append((f'{method}_seed{seed}', load_model(path)))
+                print(f'[{layout} seed {seed}] trained {method} in {seconds:.1f} s', flush=True)
+            result = run_evaluation(models, episodes=args.episodes, seed=100 + seed, max_steps=args.max_steps,
+                                    layout=layout, subsets=True,
+                                    report=lambda r: print(f'  {r["name"]:40s} mean {r["mean_steps"]:6.1f} '
+                                                           f'success {r["success_rate"]:.1%}', flush=True))
+            result['bag'] = bag
+            result['belief_quality'] = {name: belief_quality(m, layout, seed) for name, m in models}
+            result['training'] = {name: m.meta['training'] for name, m in models}
+            print('  belief quality', json.dumps(result['belief_quality']), flush=True)
+            (OUT / f'{layout}_seed{seed}.json').write_text(json.dumps(result, indent=2) + '\n')
+    summarise()
+
+
+def summarise() -> None:
+    """``results/evaluation/README.md``: mean and spread over the training seeds."""
+    files = sorted(OUT.glob('*_seed*.json'))
+    by_layout: dict[str, list[dict]] = {}
+    for f in files:
+        r = json.loads(f.read_text())
+        by_layout.setdefault(r['layout'], []).append(r)
+    lines = ['# Planning results (paper Fig. 5 protocol)', '',
+             'Made by `python scripts/reproduce_paper.py` (see its docstring). Each row: mean over the training',
+             'seeds of the per-seed value, with the spread (min..max) over seeds. Steps to the goal are capped at',
+             'the step limit (failures count the cap). Subsets are chosen on other episodes than the reported ones.',
+             '']
+    for layout, runs in sorted(by_layout.items()):
+        r0 = runs[0]
+        lines += [f'## Room, {layout} layout — {r0["episodes"]} episodes, cap {r0["max_steps"]} steps, '
+                  f'{len(runs)} training seeds', '',
+                  '| agent | mean steps | median steps | success | mean reward |', '| --- | --- | --- | --- | --- |']
+        keys: list[str] = []
+        for a in r0['agents']:
+            key = a['name'].split(' (')[0] if a['method'] != 'oracle' else a['name']
+            if 'best subset' in key:
+                key = f'{a["method"]} best subset'
+            keys.append(key)
+        for i, key in enumerate(keys):
+            vals = {m: [r['agents'][i][m] for r in runs] for m in ('mean_steps', 'median_steps', 'success_rate',
+                                                                    'mean_reward')}
+
+            def cell(v: list[float], pct: bool = False) -> str:
+                f = (lambda x: f'{100 * x:.1f} %') if pct else (lambda x: f'{x:.1f}')
+                return f'{f(np.mean(v))} ({f(min(v))}..{f(max(v))})'
+
+            extra = ''
+            if 'best subset' in key:
+                extra = ' — ' + ', '.join(str([d + 1 for d in r['agents'][i]['dims']]) for r in runs)
+            lines.append(f'| {key}{extra} | {cell(vals["mean_steps"])} | {cell(vals["median_steps"])} | '
+                         f'{cell(vals["success_rate"], True)} | {cell(vals["mean_reward"])} |')
+        lines += ['', 'Belief quality (10-NN R², held-out simulated episodes of 10 steps; mean over seeds):', '',
+                  '| model | position from belief | heading from belief | position from last 3 images | '
+                  'heading from last 3 images |', '| --- | --- | --- | --- | --- |']
+        for name in r0['belief_quality']:
+            method = name.split('_seed')[0]
+            q = [r['belief_quality'][f'{method}_seed{r["seed"] - 100}'] for r in runs]
+            m = {k: np.mean([x[k] for x in q]) for k in q[0]}
+            lines.append(f'| {method} | {m["belief_position_r2"]:.2f} | {m["belief_heading_r2"]:.2f} | '
+                         f'{m["last_3_images_position_r2"]:.2f} | {m["last_3_images_heading_r2"]:.2f} |')
+        lines.append('')
+    (OUT / 'README.md').write_text('\n'.join(lines) + '\n')
+    print(f'wrote {OUT / "README.md"}')
+
+
+if __name__ == '__main__':
+    if len(sys.argv) > 1 and sys.argv[1] == '--summarise':
+        summarise()
+    else:
+        main()

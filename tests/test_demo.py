@@ -1,0 +1,57 @@
+"""The demo pipeline on the tiny preset (seconds), and Ctrl-C in the middle of it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import wait_for
+
+pytestmark = [pytest.mark.topic, pytest.mark.slow]
+
+
+def _session(sid: int) -> list[str]:
+    """Processes still in the demo's session (every node it started inherits it)."""
+    out = subprocess.run(['ps', '-eo', 'sid=,pid=,args='], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if line.split()[0] == str(sid)]
+
+
+def test_tiny_demo_writes_the_report(tmp_path: Path) -> None:
+    out = tmp_path / 'demo'
+    done = subprocess.run([sys.executable, '-m', 'ppsr_ros.demo', '--preset', 'tiny', '--out', str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    report = (out / 'README.md').read_text()
+    for row in ('| random |', '| oracle (true pose) |', '| spectral d=5 (spectral) |', '| ppsr d=5 (ppsr) |'):
+        assert row in report, row
+    assert report.count('- spectral: start') == 2 and report.count('- ppsr: start') == 2
+    result = json.loads((out / 'evaluation.json').read_text())
+    assert [a['method'] for a in result['agents']] == ['random', 'oracle', 'spectral', 'ppsr']
+    for png in ('steps_room_paper.png', 'embedding_spectral.png', 'embedding_ppsr.png'):
+        assert (out / png).stat().st_size > 5000, png
+        assert f']({png})' in report
+
+
+def test_ctrl_c_leaves_nothing_running_and_nothing_half_made(tmp_path: Path) -> None:
+    out = tmp_path / 'interrupted'
+    proc = subprocess.Popen([sys.executable, '-m', 'ppsr_ros.demo', '--preset', 'default', '--out', str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        assert wait_for(lambda: any((out / 'work').glob('room_bag.partial/*.mcap')), 60.0)
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert 'demo interrupted' in err
+    assert wait_for(lambda: not _session(proc.pid), 15.0), _session(proc.pid)
+    assert not (out / 'work' / 'room_bag').exists()          # only the .partial recording
+    assert not list((out / 'work').glob('*.npz')) and not (out / 'README.md').exists()
