@@ -136,8 +136,8 @@ def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any],
              f'evaluated on {result["episodes"]} random starts (cap {result["max_steps"]} steps).', '',
              '| agent | mean steps | median steps | success | mean reward |', '| --- | --- | --- | --- | --- |']
     for a in result['agents']:
-        lines.append(f'| {a["name"]} | {a["mean_steps"]:.1f} | {a["median_steps"]:.1f} | {100 * a["success_rate"]:.1f} % '
-                     f'| {a["mean_reward"]:.1f} |')
+        lines.append(f'| {a["name"]} | {a["mean_steps"]:.1f} | {a["median_steps"]:.1f} | '
+                     f'{100 * a["success_rate"]:.1f} % | {a["mean_reward"]:.1f} |')
     lines += ['', '## Live: room_sim + belief_runtime over DDS', '']
     for method, eps in live.items():
         for e in eps:

@@ -105,6 +105,14 @@ def main() -> None:
     summarise()
 
 
+def cell(v: list[float], pct: bool = False) -> str:
+    """``mean (min..max)`` of per-seed values."""
+    def f(x: float) -> str:
+        return f'{100 * x:.1f} %' if pct else f'{x:.1f}'
+
+    return f'{f(float(np.mean(v)))} ({f(min(v))}..{f(max(v))})'
+
+
 def summarise() -> None:
     """``results/evaluation/README.md``: mean and spread over the training seeds."""
     files = sorted(OUT.glob('*_seed*.json'))
@@ -131,10 +139,6 @@ def summarise() -> None:
         for i, key in enumerate(keys):
             vals = {m: [r['agents'][i][m] for r in runs] for m in ('mean_steps', 'median_steps', 'success_rate',
                                                                     'mean_reward')}
-
-            def cell(v: list[float], pct: bool = False) -> str:
-                f = (lambda x: f'{100 * x:.1f} %') if pct else (lambda x: f'{x:.1f}')
-                return f'{f(np.mean(v))} ({f(min(v))}..{f(max(v))})'
 
             extra = ''
             if 'best subset' in key:
