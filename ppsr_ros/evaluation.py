@@ -199,9 +199,10 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     """The evaluation of DESIGN section 9 for some models (``(name, PsrModel)`` pairs).
 
     Rows: the random agent; the oracle (the same planner on the true pose, with as many belief points
-    as the largest model: the planner's ceiling); each model. With ``subsets``: each model's first-k
-    coordinates (k = 1..d, re-planned on them) and the best of all coordinate subsets, chosen on
-    other episodes (seed + 1000) and reported on these.
+    as the largest model: the planner's ceiling); each model. With ``subsets``: every coordinate
+    subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many;
+    all of them, first-k ones included, are in ``subset_selection``), and the best one is reported on
+    these episodes as another row.
 
     Raises:
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
@@ -220,6 +221,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         m.policy().require_converged()
     common = dict(world=world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps)
     rows: list[dict[str, Any]] = []
+    selections: dict[str, Any] = {}
     started = time.monotonic()
 
     def add(name: str, method: str, dims: list[int], stats: EpisodeStats, **extra: Any) -> None:
@@ -242,24 +244,21 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         add(f'{method} d={d} ({name})', method, list(range(d)), stats, model=name)
         if not subsets:
             continue
-        for k in range(1, d):
-            dims = list(range(k))
-            pol = plan(m.experience(), world, dims=dims)
-            s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=dims, **common)
-            add(f'{method} dims 1..{k} ({name})', method, dims, s, model=name)
         select = dict(common, seed=seed + 1000, episodes=max(episodes // 10, 200))
         best: tuple[float, list[int]] | None = None
+        tried = []
         for r in range(1, d + 1):
             for combo in itertools.combinations(range(d), r):
                 pol = plan(m.experience(), world, dims=combo)
                 s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=combo, **select)
-                score = s.summary()['mean_steps']
-                if best is None or score < best[0]:
-                    best = (score, list(combo))
+                tried.append({'dims': list(combo), **s.summary()})
+                if best is None or tried[-1]['mean_steps'] < best[0]:
+                    best = (tried[-1]['mean_steps'], list(combo))
+        selections[name] = {'seed': seed + 1000, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
         pol = plan(m.experience(), world, dims=best[1])
         s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=best[1], **common)
         add(f'{method} best subset {[i + 1 for i in best[1]]} ({name})', method, best[1], s, model=name,
             selected_on={'seed': seed + 1000, 'episodes': select['episodes'], 'mean_steps': best[0]})
     return {'world': world, 'layout': layout, 'episodes': episodes, 'max_steps': max_steps, 'seed': seed,
-            'agents': rows, 'seconds': time.monotonic() - started}
+            'agents': rows, 'subset_selection': selections, 'seconds': time.monotonic() - started}

@@ -77,7 +77,7 @@ class Policy:
             if len(idx) == 0:
                 continue
             k = min(self.neighbours, len(idx))
-            _, nn = tree.query(beliefs / self.scale, k=k)
+            _, nn = tree.query(beliefs / self.scale, k=k, workers=-1 if len(beliefs) > 256 else 1)
             nn = nn.reshape(len(beliefs), k)
             q[:, a] = self.backed_up[idx][nn].mean(axis=1)
         return q

@@ -1,11 +1,13 @@
 """Reproduce the paper's planning comparison (Fig. 5) at its sizes, with several training seeds.
 
     python scripts/reproduce_paper.py --bag paper=BAG --bag swapped=BAG [--seeds 0 1 2] [--episodes 10000]
+    python scripts/reproduce_paper.py --summarise     # only rebuild results/evaluation/README.md
 
 For each layout and training seed: ``ppsr train`` a spectral and a P-PSR model (d = 5, m = 20,
 5000 traces of 7 steps, 2000 basis functions, 500 observation centres, belief points from 5000
 traces x 3 steps), then the closed-loop evaluation of ``ppsr evaluate --subsets`` on 10,000 random
-starts (subsets chosen on other episodes), and the belief quality: how well the true pose can be
+starts (every subset of the 5 dimensions tried on 1,000 other starts, the best reported on the
+10,000), and the belief quality: how well the true pose can be
 recovered (10-NN regression, R^2) from the filtered belief, against the same from the raw last 3
 observations. Writes ``results/evaluation/<layout>_seed<s>.json`` and ``results/evaluation/README.md``.
 Models go to ``results/tmp/`` (not committed; rebuild them with this script).
@@ -145,6 +147,19 @@ def summarise() -> None:
                 extra = ' — ' + ', '.join(str([d + 1 for d in r['agents'][i]['dims']]) for r in runs)
             lines.append(f'| {key}{extra} | {cell(vals["mean_steps"])} | {cell(vals["median_steps"])} | '
                          f'{cell(vals["success_rate"], True)} | {cell(vals["mean_reward"])} |')
+        lines += ['', 'Subsets on the selection episodes (other starts; mean steps, mean over seeds): the first k',
+                  'dimensions against the best subset.', '',
+                  '| model | ' + ' | '.join(f'dims 1..{k}' for k in range(1, 6)) + ' | best subset |',
+                  '| --- ' * 7 + '|']
+        for method in ('spectral', 'ppsr'):
+            firsts = []
+            for k in range(1, 6):
+                v = [next(x['mean_steps'] for x in r['subset_selection'][f'{method}_seed{r["seed"] - 100}']['subsets']
+                          if x['dims'] == list(range(k))) for r in runs]
+                firsts.append(f'{np.mean(v):.1f}')
+            best = [min(x['mean_steps'] for x in r['subset_selection'][f'{method}_seed{r["seed"] - 100}']['subsets'])
+                    for r in runs]
+            lines.append(f'| {method} | ' + ' | '.join(firsts) + f' | {np.mean(best):.1f} |')
         lines += ['', 'Belief quality (10-NN R², held-out simulated episodes of 10 steps; mean over seeds):', '',
                   '| model | position from belief | heading from belief | position from last 3 images | '
                   'heading from last 3 images |', '| --- | --- | --- | --- | --- |']

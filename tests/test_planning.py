@@ -81,10 +81,12 @@ def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_pat
     result = json.loads(out.read_text())
     assert (result['world'], result['layout'], result['episodes'], result['max_steps']) == ('room', 'paper', 150, 30)
     methods = [a['method'] for a in result['agents']]
-    assert methods == ['random', 'oracle'] + ['ppsr'] * 5   # full model, dims 1..k for k < 4, best subset
-    assert [a['dims'] for a in result['agents'][3:6]] == [[0], [0, 1], [0, 1, 2]]
+    assert methods == ['random', 'oracle', 'ppsr', 'ppsr']   # the full model and its best subset
+    selection = result['subset_selection'][small_room_model.stem]
+    assert len(selection['subsets']) == 2 ** 4 - 1           # every non-empty subset of 4 dimensions
+    assert selection['seed'] != result['seed']                # chosen on other episodes
     best = result['agents'][-1]
-    assert best['selected_on']['seed'] != result['seed']     # chosen on other episodes
+    assert best['dims'] == min(selection['subsets'], key=lambda s: s['mean_steps'])['dims']
     for a in result['agents']:
         assert set(a) >= {'name', 'method', 'dims', 'mean_steps', 'median_steps', 'success_rate', 'mean_reward'}
         assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30

@@ -1,0 +1,60 @@
+"""Closed-loop evaluation time: 10,000 episodes of one learned agent, vectorised (no ROS in the loop).
+
+    python benchmarks/evaluation_time.py [--episodes 10000] [--max-steps 100]
+
+The agent is a P-PSR model (d = 5, 2000 basis functions, 500 centres) trained on the paper-layout
+sample bag. Floor, in the same run: the simulator alone (10,000 rooms stepped and rendered for the
+same number of steps by random actions), which any closed-loop evaluation has to pay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import write  # noqa: E402
+
+from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
+from ppsr_ros.model import load_model  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--episodes', type=int, default=10000)
+    parser.add_argument('--max-steps', type=int, default=100)
+    parser.add_argument('--quick', action='store_true')
+    args = parser.parse_args()
+    episodes = 300 if args.quick else args.episodes
+    with tempfile.TemporaryDirectory() as d:
+        path = str(Path(d) / 'm.npz')
+        size = ['--basis', '300', '--obs-centres', '100'] if args.quick else []
+        subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(ROOT / 'bags' / 'room_paper'),
+                        '--method', 'ppsr', '--out', path, '--quiet', *size], check=True, capture_output=True)
+        model = load_model(path)
+    common = dict(world='room', layout='paper', episodes=episodes, seed=0, max_steps=args.max_steps)
+    t = time.perf_counter()
+    stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), **common)
+    agent_s = time.perf_counter() - t
+    t = time.perf_counter()
+    random_stats, _ = evaluate_agent('random', **common)
+    floor_s = time.perf_counter() - t
+    steps = int(stats.steps.sum())
+    write('evaluation_time', [{
+        'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (cap {args.max_steps} steps)',
+        'unit': 's', 'median': agent_s, 'spread': [agent_s, agent_s], 'agent_steps': steps,
+        'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
+        'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
+        'command': 'python benchmarks/evaluation_time.py'}])
+    del random_stats
+
+
+if __name__ == '__main__':
+    main()
