@@ -3,6 +3,7 @@
 #   make setup   create/reuse .venv, install the pinned requirements, build ppsr_msgs into it,
 #                install ppsr_ros (editable)
 #   make test    setup + the whole test suite, DDS confined to loopback on a domain of the run's own
+#   make bench   every script under benchmarks/ -> results/benchmarks.json and .md
 #   make demo    record, learn, plan, evaluate and drive the robot live (PRESET=default|paper|tiny)
 #
 # Re-running is cheap: each step leaves a stamp in .venv and reruns only when its inputs changed.
@@ -24,7 +25,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 PYTEST_ARGS ?=
 PRESET ?= default
 
-.PHONY: setup test lint demo clean-venv
+.PHONY: setup test lint demo bench clean-venv
 
 setup: $(VENV)/.stamp-pkg
 
@@ -58,6 +59,9 @@ test: setup
 
 demo: setup
 	$(VPY) -m ppsr_ros.demo --preset $(PRESET)
+
+bench: setup
+	$(VPY) benchmarks/run_all.py
 
 lint: setup
 	$(VENV)/bin/ruff check ppsr_ros sim_nodes benchmarks tests

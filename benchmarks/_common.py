@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-RESULTS = Path(__file__).resolve().parent.parent / 'results' / 'benchmarks'
+#: where each script writes ``<name>.json``; PPSR_BENCH_OUT overrides it (the quick mode of the tests)
+RESULTS = Path(os.environ.get('PPSR_BENCH_OUT') or Path(__file__).resolve().parent.parent / 'results' / 'benchmarks')
 
 
 def machine() -> dict[str, Any]:

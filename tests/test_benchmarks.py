@@ -1,0 +1,29 @@
+"""The benchmark scripts in their quick mode, so that they cannot rot (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import REPO
+
+pytestmark = [pytest.mark.slow, pytest.mark.topic]
+
+
+def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path) -> None:
+    out = tmp_path / 'bench'
+    done = subprocess.run([sys.executable, str(REPO / 'benchmarks' / 'run_all.py'), '--quick', '--out', str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    summary = json.loads((tmp_path / 'benchmarks.quick.json').read_text())
+    assert summary['failed'] == []
+    scripts = {r['script'] for r in summary['rows']}
+    assert scripts == {f'benchmarks/{p.stem}.py' for p in (REPO / 'benchmarks').glob('*.py')
+                       if not p.stem.startswith('_') and p.stem != 'run_all'}
+    for row in summary['rows']:
+        assert {'figure', 'unit', 'median', 'floor', 'ratio_to_floor', 'target', 'command'} <= set(row)
+        assert row['median'] > 0 and row['floor'] > 0
+    assert (tmp_path / 'benchmarks.quick.md').read_text().count('\n| ') >= len(summary['rows'])
