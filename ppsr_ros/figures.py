@@ -53,7 +53,7 @@ def embedding(model: Any, traces: Any, path: Path, *, title: str = '') -> Path:
         ax.scatter(emb[:, i], emb[:, j], s=4, **kw)
         ax.set_xlabel(f'dimension {i + 1}')
         ax.set_ylabel(f'dimension {j + 1}')
-    fig.suptitle(f'{title or model.meta["method"]}: embedded test features of {len(traces)} traces')
+    fig.suptitle(f'{title or model.meta["method"]}: J E[phi_T | h] of {len(traces)} traces, coloured by the last image')
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
