@@ -131,3 +131,10 @@ def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
     model = load_model(tmp_path / 'pen.npz')
     assert model.meta['world'] == 'pen' and model.meta['obs_dim'] == 12
     assert model.arrays['obs_centres'].shape == (12, 12) and model.arrays['J'].shape[1] <= 342
+    # the pen task closes the loop too: the learned agent turns the pen forward more often than chance
+    done = _ppsr('evaluate', str(tmp_path / 'pen.npz'), '--episodes', '300', '--max-steps', '30',
+                 '--json', str(tmp_path / 'pen.json'))
+    assert done.returncode == 0, done.stderr
+    agents = {a['method']: a for a in json.loads((tmp_path / 'pen.json').read_text())['agents']}
+    assert agents['ppsr']['success_rate'] > agents['random']['success_rate'] + 0.15
+    assert agents['oracle']['success_rate'] >= agents['ppsr']['success_rate']
