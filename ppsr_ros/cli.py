@@ -295,9 +295,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(result, indent=2) + '\n')
         print(f'wrote {args.json}')
     if args.figures:
-        from ppsr_ros.figures import bars
+        from ppsr_ros.figures import bars, belief_space
 
-        print(f'wrote {bars(result, Path(args.figures))}')
+        folder = Path(args.figures)
+        print(f'wrote {bars(result, folder)}')
+        for name, m in models:
+            print(f'wrote {belief_space(m, folder / f"belief_{name}.png", layout=result["layout"], seed=args.seed)}')
     return 0
 
 

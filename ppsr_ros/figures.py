@@ -11,7 +11,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ['bars', 'embedding']
+__all__ = ['bars', 'belief_space', 'embedding']
 
 
 def bars(result: dict[str, Any], folder: Path) -> Path:
@@ -54,6 +54,54 @@ def embedding(model: Any, traces: Any, path: Path, *, title: str = '') -> Path:
         ax.set_xlabel(f'dimension {i + 1}')
         ax.set_ylabel(f'dimension {j + 1}')
     fig.suptitle(f'{title or model.meta["method"]}: J E[phi_T | h] of {len(traces)} traces, coloured by the last image')
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0, n: int = 3000) -> Path:
+    """Figs. 2-4 (room) or 6 (pen) in the belief space, from simulated episodes the model never saw.
+
+    Left: belief points after 3 filtered steps, coloured by the mean colour of the last image (room)
+    or by the true angle (pen), with one long tracked path (60 steps) from white to black on top.
+    Right: the belief motion of one action (room: turn +15 deg in place; pen: push +5 deg), arrows
+    from b to b' for a sample of points. Coordinates 2 and 3 (the first carries the normaliser).
+    """
+    from ppsr_ros.evaluation import simulate_traces
+
+    world = model.meta['world']
+    filt = model.make_filter()
+    traces = simulate_traces(world, n, 4, layout=layout, seed=seed)
+    b = np.tile(filt.initial, (n, 1))
+    for t in range(3):
+        b, _ = filt.update_batch(b, traces.actions[:, t], traces.observations[:, t + 1])
+    action = 2 if world == 'room' else 1
+    moved, _ = filt.update_batch(b, np.full(n, action), traces.observations[:, 4])
+    long = simulate_traces(world, 1, 60, layout=layout, seed=seed + 1)
+    path_b = filt.filter(long.actions[0], long.observations[0, 1:])
+    if world == 'room':
+        colour: Any = np.clip(traces.observations[:, 3].reshape(n, -1, 3).mean(1), 0, 1)
+        kw: dict[str, Any] = {'c': colour}
+    else:
+        kw = {'c': np.rad2deg(traces.states[:, 3, 0]), 'cmap': 'viridis'}
+    i, j = (1, 2) if b.shape[1] >= 3 else (0, b.shape[1] - 1)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.8))
+    ax.scatter(b[:, i], b[:, j], s=4, **kw)
+    shades = np.linspace(0.95, 0.0, len(path_b))
+    ax.plot(path_b[:, i], path_b[:, j], color='k', lw=0.6, alpha=0.6)
+    ax.scatter(path_b[:, i], path_b[:, j], c=np.stack([shades] * 3, 1), s=14, edgecolors='k', linewidths=0.3)
+    ax.set_title('belief points (colour: last image / angle) and a tracked path')
+    pick = np.random.default_rng(seed).choice(n, size=min(300, n), replace=False)
+    ax2.scatter(b[:, i], b[:, j], s=2, alpha=0.3, **kw)
+    ax2.quiver(b[pick, i], b[pick, j], moved[pick, i] - b[pick, i], moved[pick, j] - b[pick, j],
+               angles='xy', scale_units='xy', scale=1, width=0.002)
+    ax2.set_title('motion of the belief under ' + ('turn +15 deg' if world == 'room' else 'push +5 deg'))
+    for a in (ax, ax2):
+        a.set_xlabel(f'dimension {i + 1}')
+        a.set_ylabel(f'dimension {j + 1}')
+    fig.suptitle(f'{model.meta["method"]} d={model.meta["dim"]} ({world}{", " + layout if world == "room" else ""})')
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

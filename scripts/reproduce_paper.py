@@ -170,6 +170,18 @@ def summarise() -> None:
             lines.append(f'| {method} | {m["belief_position_r2"]:.2f} | {m["belief_heading_r2"]:.2f} | '
                          f'{m["last_3_images_position_r2"]:.2f} | {m["last_3_images_heading_r2"]:.2f} |')
         lines.append('')
+    lines += ['## Figures (training seed 0)', '']
+    from ppsr_ros.figures import bars, belief_space
+
+    for layout, runs in sorted(by_layout.items()):
+        run0 = min(runs, key=lambda r: r['seed'])
+        lines.append(f'![steps, {layout}]({bars(run0, OUT).name})')
+        for method in ('spectral', 'ppsr'):
+            model_path = TMP / f'{layout}_{method}_seed{run0["seed"] - 100}.npz'
+            if model_path.exists():
+                fig = belief_space(load_model(model_path), OUT / f'belief_{layout}_{method}.png', layout=layout)
+                lines.append(f'![belief space, {layout}, {method}]({fig.name})')
+        lines.append('')
     (OUT / 'README.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {OUT / "README.md"}')
 
