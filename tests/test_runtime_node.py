@@ -1,0 +1,79 @@
+"""belief_runtime in process (pen model): bad pressures are rejected by kind and never acted on."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO, spin_until
+
+pytestmark = pytest.mark.node
+
+
+@pytest.fixture(scope='module')
+def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from ppsr_ros.evaluation import belief_experience, plan, reward_fn
+    from ppsr_ros.learning import PriorPSR
+    from ppsr_ros.model import PsrModel
+    from ppsr_ros.traces import load_episodes, make_traces
+
+    episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
+    traces = make_traces(episodes, 7)
+    est = PriorPSR(dim=3, n_basis=150, n_obs_centres=12, max_iter=30, label_metric='pen').fit(traces)
+    model = PsrModel.from_estimator(est, world='pen', sources=[], training={'traces': len(traces)})
+    experience = belief_experience(model.make_filter(), traces, steps=3, rewards=reward_fn('pen'))
+    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=3)
+    return model.save(tmp_path_factory.mktemp('pen') / 'pen.npz')
+
+
+def test_pen_runtime_rejects_bad_pressures(pen_model: Path, executor) -> None:
+    import rclpy
+    from ppsr_msgs.msg import Action, TactilePressures
+    from ppsr_msgs.srv import Reset
+    from rclpy.parameter import Parameter
+
+    from ppsr_ros.node_util import time_from_ns
+    from ppsr_ros.qos import RELIABLE, SENSOR
+    from ppsr_ros.runtime_node import RuntimeNode
+
+    ns = '/rt_node_pen'
+    runtime = RuntimeNode(context=executor.context, namespace=ns,
+                          parameter_overrides=[Parameter('model', value=str(pen_model)),
+                                               Parameter('episodes', value=1)])
+    probe = rclpy.create_node('rt_probe', namespace=ns, context=executor.context)
+    executor.add_node(runtime)
+    executor.add_node(probe)
+    try:
+        actions: list = []
+        probe.create_subscription(Action, 'action', actions.append, RELIABLE)
+        pub = probe.create_publisher(TactilePressures, 'tactile/pressures', SENSOR)
+        resets = [0]
+
+        def on_reset(request, response):  # noqa: ANN001, ANN202
+            resets[0] += 1
+            response.success, response.episode = True, 1
+            return response
+
+        probe.create_service(Reset, 'reset', on_reset)
+        assert spin_until(executor, lambda: resets[0] == 1 and pub.get_subscription_count() > 0, 20.0)
+
+        def pressures(values, stamp: int) -> TactilePressures:  # noqa: ANN001
+            msg = TactilePressures(episode=1, step=0, pressures=[float(v) for v in values], fingers=3,
+                                   taxels_per_finger=4)
+            msg.header.stamp = time_from_ns(stamp)
+            return msg
+
+        now = probe.get_clock().now().nanoseconds + 1000
+        for msg in (pressures([math.nan] + [0.5] * 11, now), pressures([0.5] * 11, now + 1),
+                    pressures([math.inf] * 12, now + 2)):
+            pub.publish(msg)
+            spin_until(executor, lambda: False, 0.1)
+        assert runtime.rejected['non_finite'] == 2 and runtime.rejected['length'] == 1, runtime.rejected
+        assert actions == []
+        pub.publish(pressures(np.full(12, 0.5), now + 3))  # a good first observation: acted on
+        assert spin_until(executor, lambda: len(actions) == 1, 10.0), runtime.rejected
+        assert actions[0].episode == 1 and actions[0].step == 1 and 0 <= actions[0].index < 6
+    finally:
+        runtime.stop()
