@@ -126,7 +126,7 @@ def summarise() -> None:
              'Made by `python scripts/reproduce_paper.py` (see its docstring). Each row: mean over the training',
              'seeds of the per-seed value, with the spread (min..max) over seeds. Steps to the goal are capped at',
              'the step limit (failures count the cap). Subsets are chosen on other episodes than the reported ones.',
-             '']
+             'What the numbers say, with the setting: [NOTES.md](NOTES.md).', '']
     for layout, runs in sorted(by_layout.items()):
         r0 = runs[0]
         lines += [f'## Room, {layout} layout — {r0["episodes"]} episodes, cap {r0["max_steps"]} steps, '
