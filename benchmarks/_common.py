@@ -37,3 +37,18 @@ def write(name: str, rows: list[dict[str, Any]]) -> Path:
         print(json.dumps(r))
     print(f'written {out}')
     return out
+
+
+def bench_model(path: Path, *, quick: bool) -> Path:
+    """Train the benchmarks' P-PSR model (d = 5) on the paper-layout sample bag with ``ppsr train``.
+
+    Full: the paper's 2000 basis functions and 500 centres; quick: 300 and 100.
+    """
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    size = ['--basis', '300', '--obs-centres', '100'] if quick else []
+    subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(root / 'bags' / 'room_paper'), '--method',
+                    'ppsr', '--out', str(path), '--quiet', *size], check=True, capture_output=True)
+    return path

@@ -10,7 +10,6 @@ same number of steps by random actions), which any closed-loop evaluation has to
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
@@ -20,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import write  # noqa: E402
+from _common import bench_model, write  # noqa: E402
 
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
@@ -35,9 +34,7 @@ def main() -> None:
     episodes = 300 if args.quick else args.episodes
     with tempfile.TemporaryDirectory() as d:
         path = str(Path(d) / 'm.npz')
-        size = ['--basis', '300', '--obs-centres', '100'] if args.quick else []
-        subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(ROOT / 'bags' / 'room_paper'),
-                        '--method', 'ppsr', '--out', path, '--quiet', *size], check=True, capture_output=True)
+        bench_model(Path(path), quick=args.quick)
         model = load_model(path)
     common = dict(world='room', layout='paper', episodes=episodes, seed=0, max_steps=args.max_steps)
     t = time.perf_counter()

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import write  # noqa: E402
+from _common import bench_model, write  # noqa: E402
 
 from ppsr_ros.model import load_model  # noqa: E402
 
@@ -46,12 +46,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = args.model
         if not path:
-            import subprocess
-
             path = str(Path(d) / 'm.npz')
-            size = ['--basis', '300', '--obs-centres', '100'] if args.quick else []
-            subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(ROOT / 'bags' / 'room_paper'),
-                            '--method', 'ppsr', '--out', path, '--quiet', *size], check=True, capture_output=True)
+            bench_model(Path(path), quick=args.quick)
         model = load_model(path)
     repeats = 50 if args.quick else args.repeats
     filt, policy = model.make_filter(), model.policy()

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import write  # noqa: E402
+from _common import bench_model, write  # noqa: E402
 
 ECHO = '''
 import rclpy
@@ -126,9 +126,7 @@ def main() -> None:
         model = args.model
         if not model:
             model = str(Path(d) / 'm.npz')
-            size = ['--basis', '300', '--obs-centres', '100'] if args.quick else []
-            subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(ROOT / 'bags' / 'room_paper'),
-                            '--method', 'ppsr', '--out', model, '--quiet', *size], check=True, capture_output=True)
+            bench_model(Path(model), quick=args.quick)
         echo = measure('/bench_echo', steps, [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False)
         runtime = measure('/bench_rt', steps, [sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r',
                                                '__ns:=/bench_rt', '-p', f'model:={model}', '-p', 'episodes:=1',

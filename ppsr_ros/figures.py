@@ -14,6 +14,21 @@ import numpy as np  # noqa: E402
 __all__ = ['bars', 'belief_space', 'embedding']
 
 
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _colours(world: str, traces: Any, step: int) -> dict[str, Any]:
+    """Scatter colours: the mean colour of the image at ``step`` (room) or the true angle (pen)."""
+    if world == 'room':
+        return {'c': np.clip(traces.observations[:, step].reshape(len(traces), -1, 3).mean(1), 0, 1)}
+    return {'c': np.rad2deg(traces.states[:, step, 0]), 'cmap': 'viridis'}
+
+
 def bars(result: dict[str, Any], folder: Path) -> Path:
     """Fig. 5-style bars: mean steps to the goal per agent, success rate annotated."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -42,11 +57,7 @@ def embedding(model: Any, traces: Any, path: Path, *, title: str = '') -> Path:
     k = int(model.meta['k'])
     parts = split_trace(traces.actions, traces.observations, k)
     emb = model.features().histories(parts['hist_obs'], parts['hist_act']) @ model.arrays['history_embedding'].T
-    if model.meta['world'] == 'room':
-        colour = np.clip(traces.observations[:, k].reshape(len(traces), -1, 3).mean(1), 0, 1)
-        kw: dict[str, Any] = {'c': colour}
-    else:
-        kw = {'c': np.rad2deg(traces.states[:, k, 0]), 'cmap': 'viridis'}
+    kw = _colours(model.meta['world'], traces, k)
     pairs = [(1, 2), (1, 3)] if emb.shape[1] >= 4 else [(0, 1)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(5 * len(pairs), 4.5), squeeze=False)
     for ax, (i, j) in zip(axes[0], pairs, strict=True):
@@ -54,11 +65,7 @@ def embedding(model: Any, traces: Any, path: Path, *, title: str = '') -> Path:
         ax.set_xlabel(f'dimension {i + 1}')
         ax.set_ylabel(f'dimension {j + 1}')
     fig.suptitle(f'{title or model.meta["method"]}: J E[phi_T | h] of {len(traces)} traces, coloured by the last image')
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0, n: int = 3000) -> Path:
@@ -81,11 +88,7 @@ def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0
     moved, _ = filt.update_batch(b, np.full(n, action), traces.observations[:, 4])
     long = simulate_traces(world, 1, 60, layout=layout, seed=seed + 1)
     path_b = filt.filter(long.actions[0], long.observations[0, 1:])
-    if world == 'room':
-        colour: Any = np.clip(traces.observations[:, 3].reshape(n, -1, 3).mean(1), 0, 1)
-        kw: dict[str, Any] = {'c': colour}
-    else:
-        kw = {'c': np.rad2deg(traces.states[:, 3, 0]), 'cmap': 'viridis'}
+    kw = _colours(world, traces, 3)
     i, j = (1, 2) if b.shape[1] >= 3 else (0, b.shape[1] - 1)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.8))
     ax.scatter(b[:, i], b[:, j], s=4, **kw)
@@ -102,8 +105,4 @@ def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0
         a.set_xlabel(f'dimension {i + 1}')
         a.set_ylabel(f'dimension {j + 1}')
     fig.suptitle(f'{model.meta["method"]} d={model.meta["dim"]} ({world}{", " + layout if world == "room" else ""})')
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
