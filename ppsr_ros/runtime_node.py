@@ -117,6 +117,7 @@ class RuntimeNode(Node):
         self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
         self._reset_sent_ns = 0
         self._first_obs: np.ndarray | None = None
+        self._last_action = 0  # the action whose observation the worker filters next
         self._reset_answered = False
         self._reset_at = 0.0
         self._work: queue.Queue[tuple[int, int, np.ndarray] | None] = queue.Queue(maxsize=8)
@@ -281,8 +282,6 @@ class RuntimeNode(Node):
             self._belief_pub.publish(belief)
             self._action_pub.publish(msg)
             self.actions_sent += 1
-
-    _last_action = 0
 
     def report(self) -> dict[str, Any]:
         """Counts for the log when the node stops."""
