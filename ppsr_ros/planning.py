@@ -60,26 +60,28 @@ class Policy:
     iterations: int
     converged: bool
     residual: float
-    _trees: dict[int, cKDTree] = field(default_factory=dict, repr=False)
+    _trees: dict[int, tuple[cKDTree | None, FloatArray]] = field(default_factory=dict, repr=False)
 
-    def _tree(self, a: int) -> tuple[cKDTree, NDArray[np.intp]]:
-        idx = np.flatnonzero(self.actions == a)
+    def _lookup(self, a: int) -> tuple[cKDTree | None, FloatArray]:
+        """The k-d tree of action ``a``'s start points and their backed-up values (built once)."""
         if a not in self._trees:
-            self._trees[a] = cKDTree(self.points[idx] / self.scale)
-        return self._trees[a], idx
+            idx = np.flatnonzero(self.actions == a)
+            self._trees[a] = (cKDTree(self.points[idx] / self.scale) if len(idx) else None, self.backed_up[idx])
+        return self._trees[a]
 
     def q_values(self, beliefs: FloatArray) -> FloatArray:
         """``(N, n_actions)`` Q values; ``-inf`` for actions never seen in the experience."""
         beliefs = np.atleast_2d(beliefs)
+        scaled = beliefs / self.scale
+        workers = -1 if len(beliefs) > 256 else 1
         q = np.full((len(beliefs), self.n_actions), -np.inf)
         for a in range(self.n_actions):
-            tree, idx = self._tree(a)
-            if len(idx) == 0:
+            tree, backed = self._lookup(a)
+            if tree is None:
                 continue
-            k = min(self.neighbours, len(idx))
-            _, nn = tree.query(beliefs / self.scale, k=k, workers=-1 if len(beliefs) > 256 else 1)
-            nn = nn.reshape(len(beliefs), k)
-            q[:, a] = self.backed_up[idx][nn].mean(axis=1)
+            k = min(self.neighbours, len(backed))
+            _, nn = tree.query(scaled, k=k, workers=workers)
+            q[:, a] = backed[nn.reshape(len(beliefs), k)].mean(axis=1)
         return q
 
     def act(self, beliefs: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
