@@ -150,14 +150,20 @@ class PenEnv:
         self.collided[idx] = False
         return self.observe()
 
-    def step(self, actions: NDArray[np.integer]) -> FloatArray:
-        """Advance every pen by its push; returns the new readings."""
-        self.angles, self.collided = self.world.step(self.angles, actions)
-        return self.observe()
+    def step(self, actions: NDArray[np.integer], *, rows: NDArray[np.intp] | None = None) -> FloatArray:
+        """Advance every pen by its push; returns the new readings (only ``rows``' when given)."""
+        if rows is None:
+            self.angles, self.collided = self.world.step(self.angles, actions)
+            return self.observe()
+        self.angles[rows], self.collided[rows] = self.world.step(self.angles[rows], actions)
+        return self._observe(self.angles[rows])
 
     def observe(self) -> FloatArray:
         """Readings of the current angles, with the configured noise."""
-        clean = self.world.pressures(self.angles)
+        return self._observe(self.angles)
+
+    def _observe(self, angles: FloatArray) -> FloatArray:
+        clean = self.world.pressures(angles)
         if self.noise == 0.0:
             return clean
         return clean + self._noise_rng.normal(0.0, self.noise, size=clean.shape)

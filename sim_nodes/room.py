@@ -54,6 +54,7 @@ __all__ = [
     'RoomEnv',
     'RoomWorld',
     'goal_mask',
+    'mean_colour',
     'rewards',
     'wrap_angle',
 ]
@@ -108,14 +109,38 @@ def wrap_angle(theta: NDArray[np.float64] | float) -> NDArray[np.float64]:
     return (np.asarray(theta, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+_CHANNEL_SUM = np.tile(np.eye(3, dtype=np.float32), (IMAGE_SIZE * IMAGE_SIZE, 1))
+
+
+def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
+    """``(..., 3)`` mean RGB of each image, in ``[0, 1]`` (exact integer sums, then one division).
+
+    Args:
+        images: ``(..., 10, 10, 3)`` uint8 images.
+    """
+    images = np.asarray(images)
+    lead = images.shape[:-3]
+    flat = images.reshape(-1, int(np.prod(images.shape[-3:])))
+    # channel sums as a float32 product: exact, since every partial sum of uint8 pixels is an
+    # integer far below 2**24, and ten times faster than an integer reduction over a strided axis
+    channel_sum = _CHANNEL_SUM if flat.shape[1] == len(_CHANNEL_SUM) else \
+        np.tile(np.eye(3, dtype=np.float32), (flat.shape[1] // 3, 1))
+    sums = flat.astype(np.float32) @ channel_sum
+    return (sums.astype(np.float64) / ((flat.shape[1] // 3) * 255.0)).reshape(*lead, 3)
+
+
+def _near(mean: NDArray[np.float64], colour: tuple[float, float, float]) -> NDArray[np.bool_]:
+    d = mean - np.array(colour)
+    return np.sqrt((d * d).sum(axis=-1)) <= GOAL_DISTANCE
+
+
 def goal_mask(images: NDArray[np.uint8]) -> NDArray[np.bool_]:
     """True where the mean colour of an image is within 0.2 (RGB, in [0, 1]) of blue.
 
     Args:
         images: ``(..., 10, 10, 3)`` uint8 images.
     """
-    mean = images.reshape(*images.shape[:-3], -1, 3).mean(axis=-2) / 255.0
-    return np.linalg.norm(mean - np.array(COLOURS['blue']), axis=-1) <= GOAL_DISTANCE
+    return _near(mean_colour(images), COLOURS['blue'])
 
 
 def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bool_]
@@ -129,16 +154,12 @@ def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bo
     Returns:
         ``(rewards, goal)``.
     """
-    goal = goal_mask(images)
+    mean = mean_colour(images)
+    goal = _near(mean, COLOURS['blue'])
     r = np.where(goal, 100.0, 0.0)
-    r = np.where(~goal & world.facing_other_wall(images), -100.0, r)
+    r = np.where(~goal & world.facing_other_wall(images, mean=mean), -100.0, r)
     r = np.where(collided, -1000.0, r)
     return r, goal
-
-
-def _facing_colour_mask(images: NDArray[np.uint8], colour: tuple[float, float, float]) -> NDArray[np.bool_]:
-    mean = images.reshape(*images.shape[:-3], -1, 3).mean(axis=-2) / 255.0
-    return np.linalg.norm(mean - np.array(colour), axis=-1) <= GOAL_DISTANCE
 
 
 @dataclass(frozen=True)
@@ -229,7 +250,9 @@ class RoomWorld:
         Returns:
             ``(N, 10, 10, 3)`` uint8 RGB images, row 0 at the top, column 0 at the left.
         """
-        return np.rint(self.render_float(poses) * 255.0).astype(np.uint8)
+        image = self.render_float(poses)
+        image *= 255.0
+        return np.rint(image, out=image).astype(np.uint8)
 
     def render_float(self, poses: FloatArray) -> FloatArray:
         """As :meth:`render`, colours as floats in ``[0, 1]``."""
@@ -256,15 +279,24 @@ class RoomWorld:
         background = np.where(
             (np.arange(IMAGE_SIZE) < IMAGE_SIZE // 2)[:, None], np.array(CEILING)[None, :], np.array(FLOOR)[None, :]
         )  # (rows, 3)
-        cov = coverage[..., None]
-        image = cov * wall_rgb[:, None, :, :] + (1.0 - cov) * background[None, :, None, :]
+        # cov * wall + (1 - cov) * background, the same arithmetic with contiguous operands and one
+        # temporary (broadcasting the size-1 channel axis of cov is what made this slow)
+        cov = np.repeat(coverage[..., None], 3, axis=3)
+        image = cov * wall_rgb[:, None, :, :]
+        np.subtract(1.0, cov, out=cov)
+        cov *= background[None, :, None, :]
+        image += cov
         return image.reshape(n, IMAGE_SIZE, IMAGE_SIZE, 3)
 
-    def facing_other_wall(self, images: NDArray[np.uint8]) -> NDArray[np.bool_]:
-        """True where the image's mean colour is within 0.2 of a wall colour other than blue."""
+    def facing_other_wall(self, images: NDArray[np.uint8], *, mean: NDArray[np.float64] | None = None
+                          ) -> NDArray[np.bool_]:
+        """True where the image's mean colour is within 0.2 of a wall colour other than blue.
+
+        ``mean``: the images' :func:`mean_colour`, when the caller has it already.
+        """
+        mean = mean_colour(images) if mean is None else mean
         names = set(LAYOUTS[self.layout].values()) - {'blue'}
-        masks = [_facing_colour_mask(images, COLOURS[c]) for c in sorted(names)]
-        return np.logical_or.reduce(masks)
+        return np.logical_or.reduce([_near(mean, COLOURS[c]) for c in sorted(names)])
 
 
 def _free_fraction(x: FloatArray, y: FloatArray, dx: FloatArray, dy: FloatArray) -> FloatArray:
@@ -372,15 +404,25 @@ class RoomEnv:
         self.collided[idx] = False
         return self.observe()
 
-    def step(self, actions: NDArray[np.integer]) -> NDArray[np.uint8]:
-        """Advance every robot by its action; returns the new images."""
-        self.poses, self.collided = self.world.step(self.poses, actions)
-        return self.observe()
+    def step(self, actions: NDArray[np.integer], *, rows: NDArray[np.intp] | None = None) -> NDArray[np.uint8]:
+        """Advance every robot by its action; returns the new images.
+
+        With ``rows``, only those robots move (``actions`` has one entry per row) and only their
+        images are returned: the evaluation stops paying for finished episodes.
+        """
+        if rows is None:
+            self.poses, self.collided = self.world.step(self.poses, actions)
+            return self.observe()
+        self.poses[rows], self.collided[rows] = self.world.step(self.poses[rows], actions)
+        return self._observe(self.poses[rows])
 
     def observe(self) -> NDArray[np.uint8]:
         """Images of the current poses (with pixel noise when configured)."""
+        return self._observe(self.poses)
+
+    def _observe(self, poses: FloatArray) -> NDArray[np.uint8]:
         if self.noise == 0.0:
-            return self.world.render(self.poses)
-        image = self.world.render_float(self.poses) * 255.0
+            return self.world.render(poses)
+        image = self.world.render_float(poses) * 255.0
         image += self._noise_rng.normal(0.0, self.noise, size=image.shape)
         return np.clip(np.rint(image), 0, 255).astype(np.uint8)
