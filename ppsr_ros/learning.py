@@ -152,7 +152,13 @@ class BeliefFilter:
         self.sigma_obs = float(sigma_obs)
         z = float(self.beta_inf @ beta_star)
         self.initial = np.asarray(beta_star, dtype=np.float64) / (z if abs(z) > 1e-300 else 1.0)
-        self._c2 = (self.obs_centres ** 2).sum(1)
+        # logits of the kernel responses, up to a per-row constant (|o|^2) the softmax drops:
+        # (o . c_i - |c_i|^2 / 2) / sigma^2
+        self._ct = np.ascontiguousarray(self.obs_centres.T) / self.sigma_obs ** 2
+        self._c2 = (self.obs_centres ** 2).sum(1) / (2.0 * self.sigma_obs ** 2)
+        n_act, n_obs, d, _ = self.operators.shape
+        self._ops_flat = self.operators.reshape(n_act, n_obs, d * d)
+        self._inf_norm = 1e-9 * float(np.linalg.norm(self.beta_inf))
         self.belief = self.initial.copy()
         self.resets = 0
 
@@ -167,10 +173,15 @@ class BeliefFilter:
 
     def weights(self, obs: FloatArray) -> FloatArray:
         """Normalised kernel responses of one observation (log space)."""
-        logits = -(self._c2 - 2.0 * self.obs_centres @ obs + obs @ obs) / (2.0 * self.sigma_obs ** 2)
-        logits -= logits.max()
-        w = np.exp(logits)
-        return w / w.sum()
+        return self._weights(np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
+
+    def _weights(self, obs: FloatArray) -> FloatArray:
+        logits = obs @ self._ct
+        logits -= self._c2
+        logits -= logits.max(axis=1, keepdims=True)
+        w = np.exp(logits, out=logits)
+        w /= w.sum(axis=1, keepdims=True)
+        return w
 
     def update(self, action: int, obs: FloatArray) -> bool:
         """Condition the belief on ``(action, obs)``; False when the guard reset it.
@@ -185,21 +196,18 @@ class BeliefFilter:
     def update_batch(self, beliefs: FloatArray, actions: NDArray[np.integer], obs: FloatArray
                      ) -> tuple[FloatArray, NDArray[np.bool_]]:
         """:meth:`update` for N beliefs at once (same guard); returns the new beliefs and the reset mask."""
-        obs = np.asarray(obs, dtype=np.float64).reshape(len(beliefs), -1)
-        logits = -(self._c2[None, :] - 2.0 * obs @ self.obs_centres.T + (obs * obs).sum(1)[:, None])
-        logits /= 2.0 * self.sigma_obs ** 2
-        logits -= logits.max(axis=1, keepdims=True)
-        w = np.exp(logits)
-        w /= w.sum(axis=1, keepdims=True)
+        n, d = beliefs.shape
+        w = self._weights(np.asarray(obs, dtype=np.float64).reshape(n, -1))
+        actions = np.asarray(actions)
         v = np.empty_like(beliefs)
-        for a in np.unique(actions):
+        for a in (np.unique(actions) if n > 1 else actions):
             sel = actions == a
-            bt = np.einsum('ni,ide->nde', w[sel], self.operators[a], optimize=True)
-            v[sel] = np.einsum('nde,ne->nd', bt, beliefs[sel])
+            bt = (w[sel] @ self._ops_flat[a]).reshape(-1, d, d)  # sum_i w_i B_{a, i}
+            v[sel] = np.matmul(bt, beliefs[sel][:, :, None])[:, :, 0]
         z = v @ self.beta_inf
-        with np.errstate(invalid='ignore'):
-            bad = ~np.isfinite(v).all(axis=1) | ~np.isfinite(z) | (
-                z <= 1e-9 * np.linalg.norm(self.beta_inf) * np.linalg.norm(v, axis=1))
+        with np.errstate(invalid='ignore', over='ignore'):
+            norm = np.sqrt(np.einsum('nd,nd->n', v, v))
+            bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(z) & (z > self._inf_norm * norm))
         out = np.where(bad[:, None], self.initial[None, :], v / np.where(bad, 1.0, z)[:, None])
         self.resets += int(bad.sum())
         return out, bad
