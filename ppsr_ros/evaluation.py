@@ -56,17 +56,23 @@ def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', s
 
 
 def reward_fn(world: str, layout: str = 'paper'):  # noqa: ANN201
-    """``f(observations, states, collided) -> (rewards, goal)`` for a world's task."""
+    """``f(observations, states, collided, raw=None) -> (rewards, goal)`` for a world's task.
+
+    ``observations`` are scaled as the learner sees them; ``raw``, when given, is what the simulator
+    returned (the room's uint8 images), which spares converting back.
+    """
     if world == 'room':
         w = room_world.RoomWorld(layout)
 
-        def room(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_]):  # noqa: ANN202
-            images = np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0).astype(np.uint8)
-            return room_world.rewards(w, images, collided)
+        def room(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],  # noqa: ANN202
+                 raw: NDArray[np.uint8] | None = None):
+            images = raw if raw is not None else np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0)
+            return room_world.rewards(w, np.asarray(images, np.uint8).reshape(-1, 10, 10, 3), collided)
 
         return room
 
-    def pen(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_]):  # noqa: ANN202
+    def pen(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],  # noqa: ANN202
+            raw: FloatArray | None = None):
         return pen_world.rewards(np.asarray(states)[:, 0], collided)
 
     return pen
@@ -166,30 +172,29 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
     metric = 'room' if world == 'room' else 'pen'
     cols = list(dims) if dims is not None else None
+    scale = 255.0 if world == 'room' else 1.0
     for t in range(max_steps):
-        if done.all():
+        rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
+        if len(rows) == 0:
             break
         if kind == 'random':
-            actions = rng.integers(0, 6, size=episodes)
+            actions = rng.integers(0, 6, size=episodes)[rows]  # the same stream whatever has finished
         elif kind == 'oracle':
             assert policy is not None
-            actions, _ = policy.act(label_vectors(env.poses, metric))
+            actions, _ = policy.act(label_vectors(env.poses[rows], metric))
         else:
             assert policy is not None and beliefs is not None
-            actions, _ = policy.act(beliefs if cols is None else beliefs[:, cols])
-        actions = np.where(done, NOOP if world == 'room' else 0, actions)
+            actions, _ = policy.act(beliefs[rows] if cols is None else beliefs[np.ix_(rows, cols)])
         if taken is not None:
-            taken[~done, t] = actions[~done]
-        raw = env.step(actions)
-        obs = raw.reshape(episodes, -1) / (255.0 if world == 'room' else 1.0)
-        r, goal = rewards(obs, env.poses, env.collided)
-        active = ~done
-        total[active] += r[active]
-        reached = active & goal
-        steps[reached] = t + 1
-        done |= goal & active
+            taken[rows, t] = actions
+        raw = env.step(actions, rows=rows)
+        obs = raw.reshape(len(rows), -1) / scale
+        r, goal = rewards(obs, env.poses[rows], env.collided[rows], raw=raw)
+        total[rows] += r
+        steps[rows[goal]] = t + 1
+        done[rows[goal]] = True
         if filt is not None and beliefs is not None:
-            beliefs, _ = filt.update_batch(beliefs, actions, obs)
+            beliefs[rows], _ = filt.update_batch(beliefs[rows], actions, obs)
     return EpisodeStats(steps, done, total), taken
 
 
