@@ -45,6 +45,37 @@ def test_value_iteration_matches_the_exact_values_of_a_chain() -> None:
     assert (actions == 1).all() and np.allclose(values, exact_right, atol=1e-6)
 
 
+def test_repeated_points_count_with_their_multiplicity() -> None:
+    """300 transitions from one point (as from the average initial state) are one neighbour whose
+    value is the mean over all of them, not over whichever ten a k-d tree returns first."""
+    rewards = np.random.default_rng(0).normal(size=300) * 10.0
+    far = np.stack([10.0 + np.arange(40), np.zeros(40)], axis=1)  # (10, 0), (11, 0), ... reward 1000
+    states = np.vstack([np.zeros((300, 2)), far])
+    exp = Transitions(states, np.zeros(340, np.int64), np.r_[rewards, np.full(40, 1000.0)], states.copy(),
+                      np.ones(340, bool))
+    policy = value_iteration(exp, n_actions=1, neighbours=10, gamma=0.5)
+    # scaled distances keep their order along the x axis (y has no spread)
+    assert policy.q_values(np.zeros((1, 2)))[0, 0] == pytest.approx(rewards.mean(), abs=1e-9)
+    assert policy.q_values(np.array([[30.0, 0.0]]))[0, 0] == pytest.approx(1000.0)
+    # at x = 6.2 the three points 10..12 are nearer than the origin: 3 far neighbours, then the
+    # repeated point fills the remaining 7 of the 10
+    q = policy.q_values(np.array([[6.2, 0.0]]))[0, 0]
+    assert q == pytest.approx((3 * 1000.0 + 7 * rewards.mean()) / 10.0)
+
+
+def test_single_and_batch_look_ups_agree_exactly() -> None:
+    """The runtime asks about one belief at a time (one combined k-d tree query), the evaluation
+    about thousands (one tree per action): the same Q values, bit for bit."""
+    sim = simulate_traces('room', 2000, 3, seed=4)
+    policy = plan(oracle_experience(sim, steps=3, rewards=reward_fn('room'), metric='room'), 'room')
+    x = np.random.default_rng(1).normal(size=(400, 4)) * policy.scale + policy.points.mean(0)
+    x[:20] = policy.points[:20]  # exactly on experience points, where ties would live
+    batch = policy.q_values(x)
+    single = np.vstack([policy.q_values(x[i:i + 1]) for i in range(len(x))])
+    assert np.array_equal(batch, single)
+    assert np.array_equal(policy.act(x)[0], np.array([policy.act(x[i:i + 1])[0][0] for i in range(len(x))]))
+
+
 def test_unconverged_policy_is_refused() -> None:
     policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9, max_iter=3)
     assert not policy.converged and policy.iterations == 3

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_nodes.room import MARGIN, ROOM_SIZE, RoomEnv, RoomWorld, goal_mask
+from sim_nodes.room import MARGIN, ROOM_SIZE, RoomEnv, RoomWorld, goal_mask, mean_colour
 
 RGB = {
     'red': (255, 0, 0), 'green': (0, 255, 0), 'blue': (0, 0, 255),
@@ -160,3 +160,23 @@ def test_seeded_envs_repeat_and_bad_input_is_refused() -> None:
         a.step(np.array([0, 1, 6, 2]))
     with pytest.raises(ValueError, match='free space'):
         a.reset(np.array([[22.5, 22.5, 0.0]] * 4))  # inside the obstacle
+
+
+def test_mean_colour_is_the_exact_integer_mean() -> None:
+    images = np.random.default_rng(0).integers(0, 256, size=(500, 10, 10, 3), dtype=np.uint8)
+    images[0] = 255  # the largest sums
+    exact = images.reshape(500, 100, 3).astype(np.int64).sum(1) / (100 * 255.0)
+    assert np.array_equal(mean_colour(images), exact)
+    assert np.array_equal(mean_colour(images[3]), exact[3])
+
+
+def test_stepping_some_robots_leaves_the_others_and_matches_a_full_step() -> None:
+    full, part = RoomEnv(50, seed=4), RoomEnv(50, seed=4)
+    actions = np.random.default_rng(5).integers(0, 6, size=50)
+    before = part.poses.copy()
+    rows = np.array([1, 7, 8, 30])
+    images = part.step(actions[rows], rows=rows)
+    assert np.array_equal(images, full.step(actions)[rows])
+    assert np.array_equal(part.poses[rows], full.poses[rows])
+    others = np.setdiff1d(np.arange(50), rows)
+    assert np.array_equal(part.poses[others], before[others])
