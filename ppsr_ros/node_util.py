@@ -9,6 +9,7 @@ from typing import TypeVar
 import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
@@ -30,7 +31,7 @@ def time_from_ns(ns: int) -> Time:
 
 def run_node(factory: Callable[[], N], args: list[str] | None = None,
              finished: Callable[[N], bool] | None = None,
-             on_exit: Callable[[N], int] | None = None) -> int:
+             on_exit: Callable[[N], int] | None = None, *, events: bool = False) -> int:
     """Own the executor of one node: spin until shutdown (SIGINT/SIGTERM) or ``finished(node)``.
 
     Args:
@@ -38,6 +39,10 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
         args: command-line arguments (ROS arguments included).
         finished: polled between callbacks; the node stops when it returns True.
         on_exit: called before the node is destroyed; its return value is the exit code.
+        events: spin rclpy's ``EventsExecutor`` (C++, experimental in Jazzy) instead of the
+            ``SingleThreadedExecutor``. Its executor thread returns to waiting far sooner after a
+            callback, so a worker thread handed work by that callback gets the GIL ~0.25 ms sooner
+            (measured by ``benchmarks/runtime_latency.py``).
 
     Returns:
         The process exit code: 0 on a clean stop, 1 when the node could not be built.
@@ -47,7 +52,7 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     node: N | None = None
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = EventsExecutor() if events else SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not (finished is not None and finished(node)):
             executor.spin_once(timeout_sec=0.1)

@@ -279,9 +279,9 @@ class RuntimeNode(Node):
             msg = Action(episode=episode, step=step + 1, index=index)
             msg.header.stamp = now.to_msg()
             msg.header.frame_id = 'belief_runtime'
-            self._belief_pub.publish(belief)
-            self._action_pub.publish(msg)
+            self._action_pub.publish(msg)  # the action first: it is what the robot waits for
             self.actions_sent += 1
+            self._belief_pub.publish(belief)
 
     def report(self) -> dict[str, Any]:
         """Counts for the log when the node stops."""
@@ -302,7 +302,7 @@ def main(args: list[str] | None = None) -> int:
         print('belief_runtime stopped: ' + json.dumps(node.report()), flush=True)
         return 0
 
-    return run_node(lambda: RuntimeNode(), args, finished=lambda n: n.done, on_exit=on_exit)
+    return run_node(lambda: RuntimeNode(), args, finished=lambda n: n.done, on_exit=on_exit, events=True)
 
 
 if __name__ == '__main__':
