@@ -3,9 +3,10 @@
     python benchmarks/filter_step.py [--model MODEL] [--repeats 2000]
 
 Without ``--model`` a model is trained on the paper-layout sample bag at 2000 basis functions / 500
-centres (d = 5). Floor, in the same run: the bare numpy of the step -- the kernel responses to the 500
-centres and the weighted operator sum (one ``exp`` and two small matrix products) -- with no
-validation, guard or look-up.
+centres (d = 5). The input is a simulated walk (random actions, the images the robot sees), so the
+beliefs stay where the model puts them. Floor, in the same run: the bare numpy of the step -- the
+kernel responses to the 500 centres (one matrix-vector product and one ``exp``) and the weighted
+operator sum -- with no normalisation, guard or look-up.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import bench_model, write  # noqa: E402
 
 from ppsr_ros.model import load_model  # noqa: E402
+from sim_nodes.room import RoomEnv  # noqa: E402
 
 
 def timed(fn, n: int) -> list[float]:  # noqa: ANN001
@@ -51,30 +53,36 @@ def main() -> None:
         model = load_model(path)
     repeats = 50 if args.quick else args.repeats
     filt, policy = model.make_filter(), model.policy()
-    rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, size=(64, 300)).astype(np.float64) / 255.0
+    env = RoomEnv(1, seed=0)
+    walk = np.random.default_rng(0).integers(0, 6, size=256)
+    images = np.stack([env.step(walk[t:t + 1]).reshape(-1) for t in range(len(walk))]) / 255.0
     policy.act(filt.belief[None, :])  # build the look-up trees once
 
     i = [0]
 
     def step() -> None:
         i[0] += 1
-        filt.update(int(i[0] % 6), images[i[0] % 64])
+        t = i[0] % len(walk)
+        filt.update(int(walk[t]), images[t])
         policy.act(filt.belief[None, :])
 
     def filter_only() -> None:
         i[0] += 1
-        filt.update(int(i[0] % 6), images[i[0] % 64])
+        t = i[0] % len(walk)
+        filt.update(int(walk[t]), images[t])
 
     c, ops, sigma = filt.obs_centres, filt.operators, filt.sigma_obs
-    c2 = (c * c).sum(1)
+    ct = np.ascontiguousarray(c.T) / sigma ** 2
+    c2 = (c * c).sum(1) / (2 * sigma ** 2)
+    flat = ops.reshape(ops.shape[0], ops.shape[1], -1)
+    d = ops.shape[-1]
     b = filt.belief.copy()
 
     def floor() -> None:
         i[0] += 1
-        o = images[i[0] % 64]
-        w = np.exp(-(c2 - 2.0 * c @ o + o @ o) / (2 * sigma ** 2))
-        (np.tensordot(w, ops[i[0] % 6], axes=1) @ b)
+        t = i[0] % len(walk)
+        w = np.exp(images[t] @ ct - c2)
+        (w @ flat[walk[t]]).reshape(d, d) @ b
 
     rows = []
     floor_t = timed(floor, repeats)
@@ -84,7 +92,7 @@ def main() -> None:
         rows.append({'figure': f'{name} (d={model.meta["dim"]}, {len(c)} centres, 10x10 image)', 'unit': 'us',
                      'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
                      'floor': statistics.median(floor_t) * 1e6,
-                     'floor_what': 'bare kernel responses + weighted operator sum',
+                     'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py'})
     write('filter_step', rows)
