@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -199,7 +199,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
 
 
 def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,
-                   layout: str | None = None, subsets: bool = False,
+                   layout: str | None = None, subsets: bool | Collection[str] = False,
                    report: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """The evaluation of DESIGN section 9 for some models (``(name, PsrModel)`` pairs).
 
@@ -207,7 +207,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     as the largest model: the planner's ceiling); each model. With ``subsets``: every coordinate
     subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many;
     all of them, first-k ones included, are in ``subset_selection``), and the best one is reported on
-    these episodes as another row.
+    these episodes as another row. ``subsets`` may name the models to do this for (default: all or none).
 
     Raises:
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
@@ -247,7 +247,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         method, d = m.meta['method'], int(m.meta['dim'])
         stats, _ = evaluate_agent('belief', policy=m.policy(), filt=m.make_filter(), **common)
         add(f'{method} d={d} ({name})', method, list(range(d)), stats, model=name)
-        if not subsets:
+        if not (subsets is True or (not isinstance(subsets, bool) and name in subsets)):
             continue
         select = dict(common, seed=seed + 1000, episodes=max(episodes // 10, 200))
         best: tuple[float, list[int]] | None = None
