@@ -31,11 +31,13 @@ FloatArray = NDArray[np.float64]
 NOOP = 1
 
 
-def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0) -> room_world.RoomEnv | pen_world.PenEnv:
-    """The vectorised environment of a world."""
+def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None
+             ) -> room_world.RoomEnv | pen_world.PenEnv:
+    """The vectorised environment of a world (sensor noise: the world's default when ``None``)."""
+    extra = {} if noise is None else {'noise': noise}
     if world == 'room':
-        return room_world.RoomEnv(n, layout=layout, seed=seed)
-    return pen_world.PenEnv(n, seed=seed)
+        return room_world.RoomEnv(n, layout=layout, seed=seed, **extra)
+    return pen_world.PenEnv(n, seed=seed, **extra)
 
 
 def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', seed: int = 0) -> Traces:
@@ -144,7 +146,8 @@ class EpisodeStats:
 def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: int, max_steps: int,
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
                    dims: Sequence[int] | None = None, record_actions: bool = False,
-                   starts: FloatArray | None = None) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
+                   starts: FloatArray | None = None, noise: float | None = None
+                   ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
     Args:
@@ -152,10 +155,11 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
             the filtered belief, coordinates ``dims`` when given).
         record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
         starts: ``(episodes, state_dim)`` start states; random from ``seed`` when omitted.
+        noise: the sensors' noise; the world's default when omitted.
 
     The start poses come from ``seed`` alone, so every agent starts from the same poses.
     """
-    env = make_env(world, episodes, layout=layout, seed=seed)
+    env = make_env(world, episodes, layout=layout, seed=seed, noise=noise)
     if starts is not None:
         env.reset(np.asarray(starts, dtype=np.float64).reshape(episodes, -1).squeeze(-1) if world == 'pen'
                   else np.asarray(starts, dtype=np.float64).reshape(episodes, -1))

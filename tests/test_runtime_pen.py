@@ -1,0 +1,90 @@
+"""belief_runtime against pen_sim over DDS: the tactile path acts exactly like the offline path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO, spin_until
+
+from ppsr_ros.evaluation import evaluate_agent
+from ppsr_ros.model import load_model
+from sim_nodes.pen import GOAL, PenWorld
+
+pytestmark = [pytest.mark.topic]
+MAX_STEPS = 15
+
+
+@pytest.fixture(scope='module')
+def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A P-PSR pen model with a policy, learned from the pen sample bag (a second or two)."""
+    from ppsr_ros.evaluation import belief_experience, plan, reward_fn
+    from ppsr_ros.learning import PriorPSR
+    from ppsr_ros.model import PsrModel
+    from ppsr_ros.traces import load_episodes, make_traces
+
+    episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
+    traces = make_traces(episodes, 7)
+    est = PriorPSR(dim=4, n_basis=342, n_obs_centres=12, max_iter=60, label_metric='pen').fit(traces)
+    model = PsrModel.from_estimator(est, world='pen', layout=None, sources=[], training={'traces': len(traces)})
+    experience = belief_experience(model.make_filter(), traces, steps=3, rewards=reward_fn('pen'))
+    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=3)
+    return model.save(tmp_path_factory.mktemp('model') / 'pen.npz')
+
+
+def _offline(model_path: Path, starts: np.ndarray):  # noqa: ANN202
+    model = load_model(model_path)
+    return evaluate_agent('belief', world='pen', layout='paper', episodes=len(starts), seed=0, max_steps=MAX_STEPS,
+                          policy=model.policy(), filt=model.make_filter(), record_actions=True,
+                          starts=starts, noise=0.0)
+
+
+def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor, processes) -> None:
+    import rclpy
+    from ppsr_msgs.msg import Action, GroundTruth
+
+    from ppsr_ros.qos import RELIABLE
+
+    # deterministic starts: the first 2 offline successes and 2 failures among seeded angles
+    candidates = PenWorld().sample_angles(np.random.default_rng(7), 120)
+    candidates = candidates[np.abs(candidates) > 2 * GOAL][:, None]  # a few pushes from the goal at least
+    stats, _ = _offline(pen_model, candidates)
+    ok, bad = np.flatnonzero(stats.success & (stats.steps >= 2))[:2], np.flatnonzero(~stats.success)[:2]
+    assert len(ok) == 2 and len(bad) >= 1, stats.success
+    starts = candidates[np.concatenate([ok, bad])]
+    stats, offline = _offline(pen_model, starts)
+    assert offline is not None
+
+    ns = '/runtime_pen'
+    node = rclpy.create_node('pen_probe', context=executor.context)
+    executor.add_node(node)
+    actions: list = []
+    truth: list = []
+    node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
+    node.create_subscription(GroundTruth, f'{ns}/ground_truth', truth.append, RELIABLE)
+    flat = ', '.join(repr(float(v)) for v in starts.ravel())
+    sim = processes.start('pen_sim', '--ros-args', '-r', f'__ns:={ns}', '-p', 'noise:=0.0')
+    runtime = processes.start('belief_runtime', '--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',
+                              '-p', f'episodes:={len(starts)}', '-p', f'max_steps:={MAX_STEPS}',
+                              '-p', f'start_states:=[{flat}]', '-p', 'wait_for_subscribers:=2')
+    assert spin_until(executor, lambda: runtime.poll() is not None, timeout=90.0), processes.log(runtime)
+    assert runtime.returncode == 0, processes.log(runtime)
+    spin_until(executor, lambda: False, timeout=0.5)
+    processes.stop(sim)
+
+    episodes = sorted({a.episode for a in actions})
+    assert len(episodes) == len(starts)
+    for i, e in enumerate(episodes):
+        live = [a.index for a in sorted((a for a in actions if a.episode == e), key=lambda a: a.step)]
+        expected = [int(a) for a in offline[i] if a >= 0]
+        # the pen's goal is judged on the true angle, which the runtime cannot see: it acts on for
+        # its max_steps, so the offline episode is a prefix of the live one
+        assert live[:len(expected)] == expected, (i, live, expected)
+        states = {g.step: g.state[0] for g in truth if g.episode == e}
+        assert states[0] == pytest.approx(float(starts[i, 0]))
+        if stats.success[i]:
+            assert abs(states[int(stats.steps[i])]) <= GOAL, (i, states)
+        else:
+            assert len(live) == MAX_STEPS
+            assert all(abs(states[t]) > GOAL for t in range(1, MAX_STEPS + 1)), (i, states)
