@@ -37,8 +37,9 @@ def main() -> None:
         bench_model(Path(path), quick=args.quick)
         model = load_model(path)
     common = dict(world='room', layout='paper', episodes=episodes, seed=0, max_steps=args.max_steps)
+    stages: dict[str, float] = {}
     t = time.perf_counter()
-    stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), **common)
+    stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), timings=stages, **common)
     agent_s = time.perf_counter() - t
     t = time.perf_counter()
     random_stats, _ = evaluate_agent('random', **common)
@@ -49,7 +50,8 @@ def main() -> None:
         'unit': 's', 'median': agent_s, 'spread': [agent_s, agent_s], 'agent_steps': steps,
         'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
-        'command': 'python benchmarks/evaluation_time.py'}])
+        'command': 'python benchmarks/evaluation_time.py',
+        'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}])
     del random_stats
 
 

@@ -84,8 +84,16 @@ def main() -> None:
         w = np.exp(images[t] @ ct - c2)
         (w @ flat[walk[t]]).reshape(d, d) @ b
 
+    walk_beliefs = model.make_filter().filter(walk, images)
+
+    def lookup_only() -> None:
+        i[0] += 1
+        policy.act(walk_beliefs[i[0] % len(walk)][None, :])
+
     rows = []
     floor_t = timed(floor, repeats)
+    stages = {'filter': statistics.median(timed(filter_only, repeats)) * 1e6,
+              'policy look-up': statistics.median(timed(lookup_only, repeats)) * 1e6}
     for name, fn in (('filter step + policy look-up', step), ('filter step alone', filter_only)):
         t = timed(fn, repeats)
         med = statistics.median(t) * 1e6
@@ -94,7 +102,7 @@ def main() -> None:
                      'floor': statistics.median(floor_t) * 1e6,
                      'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
-                     'command': 'python benchmarks/filter_step.py'})
+                     'command': 'python benchmarks/filter_step.py', 'stages_us': stages})
     write('filter_step', rows)
 
 

@@ -58,11 +58,15 @@ def main() -> int:
     lines = ['# Benchmarks' + (' (quick mode: toy sizes, figures meaningless)' if args.quick else ''), '',
              f'Machine: {machine.get("cpu", "?")}, {machine.get("cores", "?")} cores. Each row: the median, the '
              'floor measured in the same run, their ratio, the target. Reproduce with the command shown.', '',
-             '| figure | median | floor | ratio | target | command |', '| --- | --- | --- | --- | --- | --- |']
+             '| figure | median | floor | ratio | target | where the time goes (measured) | command |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
     for r in rows:
         extra = f', p99 {r["p99"]:.2f}' if 'p99' in r else ''
+        stages = next(((k.rsplit('_', 1)[1], v) for k, v in r.items() if k.startswith('stages_') and v), None)
+        where = ', '.join(f'{name} {value:.3g} {stages[0]}' for name, value in stages[1].items()) if stages else ''
         lines.append(f'| {r["figure"]} | {r["median"]:.4g} {r["unit"]}{extra} | {r["floor"]:.4g} {r["unit"]} '
-                     f'({r["floor_what"]}) | {r["ratio_to_floor"]:.3g} | {r["target"]} | `{r["command"]}` |')
+                     f'({r["floor_what"]}) | {r["ratio_to_floor"]:.3g} | {r["target"]} | {where} | '
+                     f'`{r["command"]}` |')
     (out.parent / f'{stem}.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {out.parent / (stem + ".md")}' + (f'; FAILED: {failed}' if failed else ''))
     return 1 if failed else 0

@@ -11,6 +11,7 @@ with an ``Action`` at once, same topics and QoS.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import statistics
@@ -50,7 +51,7 @@ rclpy.try_shutdown()
 '''
 
 
-def measure(ns: str, steps: int, child: list[str], with_reset: bool) -> list[float]:
+def measure(ns: str, steps: int, child: list[str], with_reset: bool, log: Path) -> list[float]:
     import rclpy
     from ppsr_msgs.msg import Action
     from ppsr_msgs.srv import Reset
@@ -76,7 +77,8 @@ def measure(ns: str, steps: int, child: list[str], with_reset: bool) -> list[flo
 
     if with_reset:
         node.create_service(Reset, 'reset', on_reset)
-    proc = subprocess.Popen(child, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out = log.open('w')
+    proc = subprocess.Popen(child, stdout=out, stderr=subprocess.DEVNULL)
     data = np.random.default_rng(0).integers(0, 256, 300).astype(np.uint8).tobytes()
 
     def image(stamp: int) -> Image:
@@ -109,6 +111,7 @@ def measure(ns: str, steps: int, child: list[str], with_reset: bool) -> list[flo
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=20)
+        out.close()
         rclpy.try_shutdown(context=context)
     return latencies[20:]  # warm-up dropped
 
@@ -127,10 +130,16 @@ def main() -> None:
         if not model:
             model = str(Path(d) / 'm.npz')
             bench_model(Path(model), quick=args.quick)
-        echo = measure('/bench_echo', steps, [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False)
+        echo = measure('/bench_echo', steps, [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False,
+                       Path(d) / 'echo.log')
         runtime = measure('/bench_rt', steps, [sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r',
                                                '__ns:=/bench_rt', '-p', f'model:={model}', '-p', 'episodes:=1',
-                                               '-p', f'max_steps:={steps + 100}', '-p', 'stop_at_goal:=false'], True)
+                                               '-p', f'max_steps:={steps + 100}', '-p', 'stop_at_goal:=false'], True,
+                          Path(d) / 'runtime.log')
+        # the node's own account of where its time goes (printed when it stops)
+        report = [line for line in (Path(d) / 'runtime.log').read_text().splitlines()
+                  if line.startswith('belief_runtime stopped: ')]
+        inside = json.loads(report[-1].split(': ', 1)[1]).get('median_us', {}) if report else {}
     ms = lambda v: [x * 1e3 for x in v]  # noqa: E731
     e, r = ms(echo), ms(runtime)
     write('runtime_latency', [{
@@ -140,7 +149,8 @@ def main() -> None:
         'floor': statistics.median(e), 'floor_p99': float(np.percentile(e, 99)),
         'floor_what': 'bare echo node (image in, Action out) in a separate process',
         'ratio_to_floor': statistics.median(r) / statistics.median(e),
-        'target': '<= 1.5 x the echo node, p99 <= 5 ms', 'command': 'python benchmarks/runtime_latency.py'}])
+        'target': '<= 1.5 x the echo node, p99 <= 5 ms', 'command': 'python benchmarks/runtime_latency.py',
+        'stages_us': inside}])
 
 
 if __name__ == '__main__':

@@ -146,8 +146,8 @@ class EpisodeStats:
 def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: int, max_steps: int,
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
                    dims: Sequence[int] | None = None, record_actions: bool = False,
-                   starts: FloatArray | None = None, noise: float | None = None
-                   ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
+                   starts: FloatArray | None = None, noise: float | None = None,
+                   timings: dict[str, float] | None = None) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
     Args:
@@ -156,6 +156,8 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
         starts: ``(episodes, state_dim)`` start states; random from ``seed`` when omitted.
         noise: the sensors' noise; the world's default when omitted.
+        timings: when given, seconds spent per stage are added to it: ``decide`` (policy look-up),
+            ``simulate`` (dynamics and sensing), ``reward`` and ``filter``.
 
     The start poses come from ``seed`` alone, so every agent starts from the same poses.
     """
@@ -177,10 +179,12 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
     metric = 'room' if world == 'room' else 'pen'
     cols = list(dims) if dims is not None else None
     scale = 255.0 if world == 'room' else 1.0
+    clock = _StageClock(timings)
     for t in range(max_steps):
         rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
         if len(rows) == 0:
             break
+        clock.start()
         if kind == 'random':
             actions = rng.integers(0, 6, size=episodes)[rows]  # the same stream whatever has finished
         elif kind == 'oracle':
@@ -191,15 +195,37 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
             actions, _ = policy.act(beliefs[rows] if cols is None else beliefs[np.ix_(rows, cols)])
         if taken is not None:
             taken[rows, t] = actions
+        clock.lap('decide')
         raw = env.step(actions, rows=rows)
         obs = raw.reshape(len(rows), -1) / scale
+        clock.lap('simulate')
         r, goal = rewards(obs, env.poses[rows], env.collided[rows], raw=raw)
         total[rows] += r
         steps[rows[goal]] = t + 1
         done[rows[goal]] = True
+        clock.lap('reward')
         if filt is not None and beliefs is not None:
             beliefs[rows], _ = filt.update_batch(beliefs[rows], actions, obs)
+        clock.lap('filter')
     return EpisodeStats(steps, done, total), taken
+
+
+class _StageClock:
+    """Adds the seconds between laps to ``into[stage]``; does nothing without ``into``."""
+
+    def __init__(self, into: dict[str, float] | None) -> None:
+        self.into = into
+        self.t = 0.0
+
+    def start(self) -> None:
+        if self.into is not None:
+            self.t = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        if self.into is not None:
+            now = time.perf_counter()
+            self.into[stage] = self.into.get(stage, 0.0) + now - self.t
+            self.t = now
 
 
 def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,

@@ -22,6 +22,7 @@ only validates and hands over (STYLE item 4).
 
 from __future__ import annotations
 
+import collections
 import json
 import queue
 import threading
@@ -120,7 +121,9 @@ class RuntimeNode(Node):
         self._last_action = 0  # the action whose observation the worker filters next
         self._reset_answered = False
         self._reset_at = 0.0
-        self._work: queue.Queue[tuple[int, int, np.ndarray] | None] = queue.Queue(maxsize=8)
+        self._work: queue.Queue[tuple[int, int, np.ndarray, float] | None] = queue.Queue(maxsize=8)
+        # (hand-off to the worker, filter + look-up + publish) in seconds, for the stop report
+        self._timing: collections.deque[tuple[float, float]] = collections.deque(maxlen=10000)
         self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
         self._worker.start()
         self.create_timer(0.01, self._tick)
@@ -238,7 +241,7 @@ class RuntimeNode(Node):
 
     def _enqueue(self, step: int, obs: np.ndarray) -> None:
         try:
-            self._work.put_nowait((self._episode, step, obs))
+            self._work.put_nowait((self._episode, step, obs, time.perf_counter()))
         except queue.Full:
             self._reject('queue_full', 'the worker is behind')
 
@@ -248,10 +251,11 @@ class RuntimeNode(Node):
             item = self._work.get()
             if item is None:
                 return
-            episode, step, obs = item
-            self._decide(episode, step, obs)
+            episode, step, obs, queued = item
+            self._decide(episode, step, obs, queued)
 
-    def _decide(self, episode: int, step: int, obs: np.ndarray) -> None:
+    def _decide(self, episode: int, step: int, obs: np.ndarray, queued: float) -> None:
+        started = time.perf_counter()
         ok = True
         if step == 0:
             self.filter.reset()
@@ -280,13 +284,20 @@ class RuntimeNode(Node):
             msg.header.stamp = now.to_msg()
             msg.header.frame_id = 'belief_runtime'
             self._action_pub.publish(msg)  # the action first: it is what the robot waits for
+            self._timing.append((started - queued, time.perf_counter() - started))
             self.actions_sent += 1
             self._belief_pub.publish(belief)
 
     def report(self) -> dict[str, Any]:
         """Counts for the log when the node stops."""
-        return {'episodes': self.done_episodes, 'actions': self.actions_sent, 'rejected': dict(self.rejected),
-                'diverged': self.diverged, 'filter_resets': self.filter.resets}
+        out: dict[str, Any] = {'episodes': self.done_episodes, 'actions': self.actions_sent,
+                               'rejected': dict(self.rejected), 'diverged': self.diverged,
+                               'filter_resets': self.filter.resets}
+        if self._timing:
+            t = np.asarray(self._timing) * 1e6
+            out['median_us'] = {'hand_off': round(float(np.median(t[:, 0])), 1),
+                                'filter_lookup_publish': round(float(np.median(t[:, 1])), 1)}
+        return out
 
     def stop(self) -> None:
         """Stop the worker thread."""
