@@ -11,6 +11,7 @@ same bytes in a loop, no DDS.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import statistics
@@ -87,9 +88,10 @@ def run_once(rate: float, seconds: float, workdir: Path) -> dict[str, float]:
     from ppsr_ros.bagio import bag_info
 
     bag = workdir / f'bag_{int(rate)}'
+    log = (workdir / f'recorder_{int(rate)}.log').open('w')
     rec = subprocess.Popen([sys.executable, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={NS}',
                             '-p', f'output:={bag}', '-p', "topics:=['camera/image_raw']"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                           stdout=log, stderr=subprocess.DEVNULL)
     try:
         out = subprocess.run([sys.executable, __file__, '--publisher', str(rate), str(seconds)],
                              capture_output=True, text=True, timeout=120)
@@ -98,10 +100,16 @@ def run_once(rate: float, seconds: float, workdir: Path) -> dict[str, float]:
     finally:
         rec.send_signal(signal.SIGINT)
         rec.wait(timeout=30)
+        log.close()
     info = bag_info(bag)
+    stopped = [line for line in (workdir / f'recorder_{int(rate)}.log').read_text().splitlines()
+               if line.startswith('recorder stopped: ')]
+    report = json.loads(stopped[-1].split(': ', 1)[1]) if stopped else {}
     recorded = info.topics[f'{NS}/camera/image_raw'].count if info.topics else 0
     return {'target': rate, 'published': published, 'recorded': recorded, 'lost': published - recorded,
-            'rate': recorded / max(elapsed, 1e-9) if recorded == published else recorded / max(info.duration_s, 1e-9)}
+            'rate': recorded / max(elapsed, 1e-9) if recorded == published else recorded / max(info.duration_s, 1e-9),
+            'per_message_us_in_callbacks': report.get('per_message_us_in_callbacks'),
+            'messages_per_wakeup': report.get('messages_per_wakeup')}
 
 
 def main() -> None:
@@ -129,7 +137,11 @@ def main() -> None:
         'runs': runs, 'floor': floor, 'floor_what': 'bare mcap Writer (zstd chunks) fed the same bytes',
         'ratio_to_floor': (best['rate'] / floor) if best else 0.0,
         'target': '>= 5000 msg/s, zero loss, >= 0.8 x bare writer (at the same offered load)',
-        'command': 'python benchmarks/recorder_throughput.py'})
+        'command': 'python benchmarks/recorder_throughput.py',
+        # at the highest offered load: the recorder's own account (its stop report) against the writer
+        'stages_us': {'recorder callback per message (take + write + count)': runs[-1]['per_message_us_in_callbacks'],
+                      'bare writer per message': round(1e6 / floor, 2)},
+        'messages_per_wakeup': runs[-1]['messages_per_wakeup']})
     write('recorder_throughput', rows)
 
 

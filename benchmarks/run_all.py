@@ -63,7 +63,8 @@ def main() -> int:
     for r in rows:
         extra = f', p99 {r["p99"]:.2f}' if 'p99' in r else ''
         stages = next(((k.rsplit('_', 1)[1], v) for k, v in r.items() if k.startswith('stages_') and v), None)
-        where = ', '.join(f'{name} {value:.3g} {stages[0]}' for name, value in stages[1].items()) if stages else ''
+        where = ', '.join(f'{name} {value:.3g} {stages[0]}' for name, value in stages[1].items()
+                          if value is not None) if stages else ''
         lines.append(f'| {r["figure"]} | {r["median"]:.4g} {r["unit"]}{extra} | {r["floor"]:.4g} {r["unit"]} '
                      f'({r["floor_what"]}) | {r["ratio_to_floor"]:.3g} | {r["target"]} | {where} | '
                      f'`{r["command"]}` |')

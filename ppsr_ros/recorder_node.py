@@ -68,6 +68,9 @@ class RecorderNode(Node):
             raise PpsrError(str(exc)) from exc
         self.counts: dict[str, int] = {}
         self.gaps: dict[str, int] = {}
+        self._busy_s = 0.0       # seconds inside the subscription callbacks
+        self._wakeups = 0        # callbacks run by the executor
+        self._in_callbacks = 0   # messages they recorded
         self._last_seq: dict[str, int] = {}
         self._single_pub: dict[str, bool] = {}
         self._subs: dict[str, Any] = {}
@@ -121,6 +124,8 @@ class RecorderNode(Node):
             last[topic] = seq
 
         def on_message(data: bytes, info: dict[str, Any]) -> None:
+            started = time.perf_counter()
+            before = counts[topic]
             record(data, info)
             # Drain what else is waiting (bounded) before returning to the executor: one executor
             # wake-up per message is what limits a Python recorder, not the MCAP writer.
@@ -131,13 +136,21 @@ class RecorderNode(Node):
                     if taken is None:
                         break
                     record(*taken)
+            # where the time goes, for the stop report: two clock reads per wake-up, not per message
+            self._busy_s += time.perf_counter() - started
+            self._wakeups += 1
+            self._in_callbacks += counts[topic] - before
 
         return on_message
 
     def stop(self) -> dict[str, Any]:
         """Close the bag; returns the per-topic report."""
         self.writer.close()
-        report = {'bag': str(self.writer.path), 'counts': dict(self.counts), 'gaps': dict(self.gaps)}
+        report: dict[str, Any] = {'bag': str(self.writer.path), 'counts': dict(self.counts),
+                                  'gaps': dict(self.gaps)}
+        if self._in_callbacks:
+            report['per_message_us_in_callbacks'] = round(1e6 * self._busy_s / self._in_callbacks, 2)
+            report['messages_per_wakeup'] = round(self._in_callbacks / self._wakeups, 1)
         # printed, not logged: after SIGINT the context (and with it /rosout) is already gone
         print('recorder stopped: ' + json.dumps(report), flush=True)
         return report
