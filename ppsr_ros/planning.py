@@ -27,7 +27,10 @@ from scipy.spatial import cKDTree
 
 from ppsr_ros.errors import ModelError
 
-__all__ = ['Policy', 'Transitions', 'value_iteration']
+__all__ = ['LOOKUP', 'Policy', 'Transitions', 'value_iteration']
+
+#: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
+LOOKUP = 'knn-merged-repeats'
 
 FloatArray = NDArray[np.float64]
 
@@ -190,12 +193,19 @@ class Policy:
         """The scalar settings and the convergence record (for the model file)."""
         return {'n_actions': self.n_actions, 'neighbours': self.neighbours, 'gamma': self.gamma,
                 'tolerance': self.tolerance, 'iterations': self.iterations, 'converged': self.converged,
-                'residual': self.residual, 'allowed': self.allowed.tolist()}
+                'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP}
 
     @classmethod
     def from_parts(cls, experience: Transitions, backed_up: FloatArray, scale: FloatArray,
                    meta: dict[str, object]) -> Policy:
-        """Rebuild a stored policy from its experience, backed-up values and settings."""
+        """Rebuild a stored policy from its experience, backed-up values and settings.
+
+        Raises:
+            ModelError: when its values were computed with another look-up rule (an older planner).
+        """
+        if meta.get('lookup') != LOOKUP:
+            raise ModelError(f'the policy was planned with look-up {meta.get("lookup", "plain knn")!r}, this code '
+                             f'uses {LOOKUP!r}: train the model again')
         return cls(np.asarray(experience.states, float), np.asarray(experience.actions, np.int64),
                    np.asarray(backed_up, float), np.asarray(scale, float),
                    np.asarray(meta['allowed'], np.int64), int(meta['n_actions']),  # type: ignore[arg-type]

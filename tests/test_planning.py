@@ -14,7 +14,7 @@ import pytest
 from ppsr_ros.errors import ModelError
 from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
-from ppsr_ros.planning import Transitions, value_iteration
+from ppsr_ros.planning import Policy, Transitions, value_iteration
 
 GAMMA = 0.9
 
@@ -81,6 +81,15 @@ def test_unconverged_policy_is_refused() -> None:
     assert not policy.converged and policy.iterations == 3
     with pytest.raises(ModelError, match='did not converge'):
         policy.require_converged()
+
+
+def test_policy_from_another_look_up_rule_is_refused() -> None:
+    chain = _chain()
+    policy = value_iteration(chain, n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9)
+    assert Policy.from_parts(chain, policy.backed_up, policy.scale, policy.meta()).converged
+    old = {k: v for k, v in policy.meta().items() if k != 'lookup'}  # as an older planner wrote it
+    with pytest.raises(ModelError, match='train the model again'):
+        Policy.from_parts(chain, policy.backed_up, policy.scale, old)
 
 
 def test_allowed_actions_exclude_the_noop_in_the_room() -> None:
