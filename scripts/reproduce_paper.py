@@ -175,6 +175,18 @@ def summarise() -> None:
                 extra = ' — ' + ', '.join(str([d + 1 for d in r['agents'][i]['dims']]) for r in runs)
             lines.append(f'| {key}{extra} | {cell(vals["mean_steps"])} | {cell(vals["median_steps"])} | '
                          f'{cell(vals["success_rate"], True)} | {cell(vals["mean_reward"])} |')
+        lines += ['', 'Per state dimension d (re-learned at each d; mean over seeds of mean steps / mean reward; '
+                  'the paper compares the reward):', '',
+                  '| d | spectral steps | P-PSR steps | spectral reward | P-PSR reward |',
+                  '| --- | --- | --- | --- | --- |']
+        for d in range(1, top + 1):
+            cells = []
+            for metric in ('mean_steps', 'mean_reward'):
+                for method in ('spectral', 'ppsr'):
+                    v = [a[metric] for r in runs for a in r['agents']
+                         if a['method'] == method and 'best subset' not in a['name'] and len(a['dims']) == d]
+                    cells.append(f'{np.mean(v):.1f}' if v else '—')
+            lines.append(f'| {d} | ' + ' | '.join(cells) + ' |')
         lines += ['', 'Subsets on the selection episodes (other starts; mean steps, mean over seeds): the first k',
                   'dimensions against the best subset.', '',
                   '| model | ' + ' | '.join(f'dims 1..{k}' for k in range(1, top + 1)) + ' | best subset |',
