@@ -1,6 +1,6 @@
 """Closed-loop evaluation time: 10,000 episodes of one learned agent, vectorised (no ROS in the loop).
 
-    python benchmarks/evaluation_time.py [--episodes 10000] [--max-steps 100]
+    python benchmarks/evaluation_time.py [--episodes 10000] [--max-steps 100] [--repeats 3]
 
 The agent is a P-PSR model (d = 5, 2000 basis functions, 500 centres) trained on the paper-layout
 sample bag. Floor, in the same run: the simulator alone (10,000 rooms stepped and rendered for the
@@ -10,6 +10,7 @@ same number of steps by random actions), which any closed-loop evaluation has to
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 import time
@@ -29,6 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--episodes', type=int, default=10000)
     parser.add_argument('--max-steps', type=int, default=100)
+    parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--quick', action='store_true')
     args = parser.parse_args()
     episodes = 300 if args.quick else args.episodes
@@ -37,22 +39,28 @@ def main() -> None:
         bench_model(Path(path), quick=args.quick)
         model = load_model(path)
     common = dict(world='room', layout='paper', episodes=episodes, seed=0, max_steps=args.max_steps)
-    stages: dict[str, float] = {}
-    t = time.perf_counter()
-    stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), timings=stages, **common)
-    agent_s = time.perf_counter() - t
-    t = time.perf_counter()
-    random_stats, _ = evaluate_agent('random', **common)
-    floor_s = time.perf_counter() - t
+    repeats = 1 if args.quick else args.repeats
+    runs, floors, all_stages = [], [], []
+    for _ in range(repeats):
+        stages: dict[str, float] = {}
+        t = time.perf_counter()
+        stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), timings=stages,
+                                  **common)
+        runs.append(time.perf_counter() - t)
+        all_stages.append(stages)
+        t = time.perf_counter()
+        evaluate_agent('random', **common)
+        floors.append(time.perf_counter() - t)
+    agent_s, floor_s = statistics.median(runs), statistics.median(floors)
+    stages = all_stages[runs.index(sorted(runs)[len(runs) // 2])]  # those of the median run
     steps = int(stats.steps.sum())
     write('evaluation_time', [{
         'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (cap {args.max_steps} steps)',
-        'unit': 's', 'median': agent_s, 'spread': [agent_s, agent_s], 'agent_steps': steps,
+        'unit': 's', 'median': agent_s, 'spread': [min(runs), max(runs)], 'runs': runs, 'agent_steps': steps,
         'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
         'command': 'python benchmarks/evaluation_time.py',
         'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}])
-    del random_stats
 
 
 if __name__ == '__main__':

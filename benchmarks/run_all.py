@@ -1,6 +1,7 @@
 """``make bench``: run every benchmark script and collect their figures.
 
     python benchmarks/run_all.py [--quick] [--out DIR]
+    python benchmarks/run_all.py --summarise    # rebuild the summary after rerunning one script
 
 Writes ``<DIR>/<name>.json`` per script, ``<DIR>/../benchmarks.json`` (all rows) and
 ``<DIR>/../benchmarks.md`` (the table of DESIGN section 10). ``--quick`` runs each script at toy sizes so
@@ -34,6 +35,8 @@ SCRIPTS: dict[str, tuple[list[str], list[str]]] = {
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--summarise', action='store_true',
+                        help="only rebuild the summary from the scripts' JSON files (after rerunning one script)")
     parser.add_argument('--out', default=str(ROOT / 'results' / 'benchmarks'))
     args = parser.parse_args()
     out = Path(args.out)
@@ -43,14 +46,17 @@ def main() -> int:
     rows, failed = [], []
     for name, (full, quick) in SCRIPTS.items():
         t = time.monotonic()
-        print(f'== {name}', flush=True)
-        done = subprocess.run([sys.executable, str(HERE / f'{name}.py'), *(quick if args.quick else full)], env=env)
-        if done.returncode != 0:
-            failed.append(name)
-            continue
+        if not args.summarise:
+            print(f'== {name}', flush=True)
+            done = subprocess.run([sys.executable, str(HERE / f'{name}.py'), *(quick if args.quick else full)],
+                                  env=env)
+            if done.returncode != 0:
+                failed.append(name)
+                continue
         for row in json.loads((out / f'{name}.json').read_text())['rows']:
             rows.append({'script': f'benchmarks/{name}.py', **row})
-        print(f'== {name}: {time.monotonic() - t:.1f} s', flush=True)
+        if not args.summarise:
+            print(f'== {name}: {time.monotonic() - t:.1f} s', flush=True)
     machine = json.loads((out / 'room_steps.json').read_text())['machine'] if (out / 'room_steps.json').exists() else {}
     summary = {'quick': args.quick, 'machine': machine, 'rows': rows, 'failed': failed}
     stem = 'benchmarks.quick' if args.quick else 'benchmarks'

@@ -2,9 +2,10 @@
 
     python benchmarks/runtime_latency.py [--steps 500] [--model MODEL]
 
-This process plays the simulator: it answers each ``action`` with an image stamped with the
-action's stamp (as room_sim does) and measures the time from publishing that image to receiving the
-next action. The floor, in the same run: a bare echo node (a separate process) that answers an image
+This process plays the simulator: it answers each ``action`` with the image the room world
+renders after that action (``RoomEnv``, stepped here, so the beliefs stay where the model puts them),
+stamped with the action's stamp as room_sim does, and measures the time from publishing that image
+to receiving the next action. The floor, in the same run: a bare echo node (a separate process) that answers an image
 with an ``Action`` at once, same topics and QoS.
 """
 
@@ -79,9 +80,11 @@ def measure(ns: str, steps: int, child: list[str], with_reset: bool, log: Path) 
         node.create_service(Reset, 'reset', on_reset)
     out = log.open('w')
     proc = subprocess.Popen(child, stdout=out, stderr=subprocess.DEVNULL)
-    data = np.random.default_rng(0).integers(0, 256, 300).astype(np.uint8).tobytes()
+    from sim_nodes.room import RoomEnv
 
-    def image(stamp: int) -> Image:
+    env = RoomEnv(1, seed=0)
+
+    def image(stamp: int, data: bytes) -> Image:
         msg = Image(height=10, width=10, encoding='rgb8', step=30, data=data)
         msg.header.stamp = time_from_ns(stamp)
         return msg
@@ -96,10 +99,12 @@ def measure(ns: str, steps: int, child: list[str], with_reset: bool, log: Path) 
                 executor.spin_once(timeout_sec=0.05)
         time.sleep(0.5)
         stamp = node.get_clock().now().nanoseconds
+        data = env.observe().tobytes()
         for _ in range(steps + 20):
             n = len(got)
+            msg = image(stamp, data)
             t0 = time.perf_counter()
-            pub.publish(image(stamp))
+            pub.publish(msg)
             limit = time.monotonic() + 2.0
             while len(got) == n and time.monotonic() < limit:
                 executor.spin_once(timeout_sec=0.001)
@@ -108,6 +113,7 @@ def measure(ns: str, steps: int, child: list[str], with_reset: bool, log: Path) 
             latencies.append(got[-1][0] - t0)
             a = got[-1][1]
             stamp = a.header.stamp.sec * 10**9 + a.header.stamp.nanosec
+            data = env.step(np.array([a.index])).tobytes()  # the next image, made before the clock starts
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=20)

@@ -122,8 +122,8 @@ class RuntimeNode(Node):
         self._reset_answered = False
         self._reset_at = 0.0
         self._work: queue.Queue[tuple[int, int, np.ndarray, float] | None] = queue.Queue(maxsize=8)
-        # (hand-off to the worker, filter + look-up + publish) in seconds, for the stop report
-        self._timing: collections.deque[tuple[float, float]] = collections.deque(maxlen=10000)
+        # (hand-off to the worker, filter + look-up, building and publishing the action) in seconds, for the stop report
+        self._timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=10000)
         self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
         self._worker.start()
         self.create_timer(0.01, self._tick)
@@ -272,20 +272,21 @@ class RuntimeNode(Node):
                 self._finish_episode()
                 return
             action, value = self.policy.act(self.filter.belief[None, :])
+            decided = time.perf_counter()
             index = int(action[0])
             self._last_action = index
             now = self.get_clock().now()
             self._step = step + 1
             self._pending_stamp = now.nanoseconds
-            belief = Belief(episode=episode, step=step, state=[float(v) for v in self.filter.belief], action=index,
-                            value=float(value[0]) if ok else float('nan'), model_id=self.model_id)
-            belief.header.stamp = now.to_msg()
             msg = Action(episode=episode, step=step + 1, index=index)
             msg.header.stamp = now.to_msg()
             msg.header.frame_id = 'belief_runtime'
             self._action_pub.publish(msg)  # the action first: it is what the robot waits for
-            self._timing.append((started - queued, time.perf_counter() - started))
+            self._timing.append((started - queued, decided - started, time.perf_counter() - decided))
             self.actions_sent += 1
+            belief = Belief(episode=episode, step=step, state=[float(v) for v in self.filter.belief], action=index,
+                            value=float(value[0]) if ok else float('nan'), model_id=self.model_id)
+            belief.header.stamp = msg.header.stamp
             self._belief_pub.publish(belief)
 
     def report(self) -> dict[str, Any]:
@@ -296,7 +297,8 @@ class RuntimeNode(Node):
         if self._timing:
             t = np.asarray(self._timing) * 1e6
             out['median_us'] = {'hand_off': round(float(np.median(t[:, 0])), 1),
-                                'filter_lookup_publish': round(float(np.median(t[:, 1])), 1)}
+                                'filter_lookup': round(float(np.median(t[:, 1])), 1),
+                                'action_publish': round(float(np.median(t[:, 2])), 1)}
         return out
 
     def stop(self) -> None:
