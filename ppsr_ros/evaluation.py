@@ -273,11 +273,12 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     oracle.require_converged()
     add('oracle (true pose)', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0],
         belief_points=len(oracle.actions))
+    with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])
         stats, _ = evaluate_agent('belief', policy=m.policy(), filt=m.make_filter(), **common)
         add(f'{method} d={d} ({name})', method, list(range(d)), stats, model=name)
-        if not (subsets is True or (not isinstance(subsets, bool) and name in subsets)):
+        if name not in with_subsets:
             continue
         select = dict(common, seed=seed + 1000, episodes=max(episodes // 10, 200))
         best: tuple[float, list[int]] | None = None

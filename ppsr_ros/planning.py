@@ -83,14 +83,12 @@ class _Lookup:
         self._points = uniq[:, 1:]
         self._per_action: dict[int, tuple[cKDTree, NDArray[np.intp]]] = {}
         self.queried = np.asarray(queried, np.int64)
-        self.neighbours = neighbours
-        per_action = np.bincount(actions, minlength=n_actions).astype(np.float64)
-        self.k = min(neighbours, int(np.bincount(self.point_action, minlength=n_actions).max(initial=0)))
-        self.kk = np.minimum(per_action, float(neighbours))  # neighbours each action's mean is over
-        self.n_actions = n_actions
-        unique_per_action = np.bincount(self.point_action, minlength=n_actions)[self.queried]
+        unique_per_action = np.bincount(self.point_action, minlength=n_actions)
+        self.k = min(neighbours, int(unique_per_action.max(initial=0)))
+        # neighbours each action's mean is over (fewer when an action has fewer transitions)
+        self.kk = np.minimum(np.bincount(actions, minlength=n_actions).astype(np.float64), float(neighbours))
         # the usual case: every queried action has k distinct points, so no neighbour needs masking
-        self._plain = bool(len(self.queried)) and bool((unique_per_action >= self.k).all()) and \
+        self.plain = bool(len(self.queried)) and bool((unique_per_action[self.queried] >= self.k).all()) and \
             bool((self.kk[self.queried] == self.k).all())
 
     def merged_values(self, values: FloatArray) -> FloatArray:
@@ -123,7 +121,7 @@ class _Lookup:
                     continue
                 _, local = tree.query(clipped, k=self.k, workers=-1)
                 nn[:, j] = to_global[np.asarray(local).reshape(n, self.k)]
-        if self._plain:
+        if self.plain:
             m = self.counts[nn]
             take = np.minimum(m, self.k - np.cumsum(m, axis=2) + m)
             np.maximum(take, 0.0, out=take)
@@ -168,7 +166,7 @@ class Policy:
         look, values = self._lookup(which)
         nn, w = look.neighbours_of(np.atleast_2d(beliefs) / self.scale)
         q = (w * values[nn]).sum(axis=2)
-        return q if look._plain else np.where(look.kk[look.queried][None, :] > 0, q, -np.inf)
+        return q if look.plain else np.where(look.kk[look.queried][None, :] > 0, q, -np.inf)
 
     def q_values(self, beliefs: FloatArray) -> FloatArray:
         """``(N, n_actions)`` Q values; ``-inf`` for actions never seen in the experience."""

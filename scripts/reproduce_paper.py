@@ -32,8 +32,7 @@ sys.path.insert(0, str(ROOT))
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 
-OUT = ROOT / 'results' / 'evaluation'
-TMP = OUT / 'models'
+OUT = ROOT / 'results' / 'evaluation'  # default results folder; models go to <folder>/models
 
 
 def r2(pred: np.ndarray, true: np.ndarray) -> float:
@@ -86,7 +85,6 @@ def train(bag: Path, method: str, seed: int, out: Path, dim: int) -> float:
 
 
 def main() -> None:
-    global OUT, TMP  # noqa: PLW0603 -- one run's folders, set once from --out
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--bag', action='append', required=True, help='LAYOUT=BAG, once per layout')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
@@ -96,15 +94,14 @@ def main() -> None:
     parser.add_argument('--dims', type=int, nargs='+', default=[1, 2, 3, 4, 5])
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     args = parser.parse_args()
-    OUT, TMP = Path(args.out), Path(args.out) / 'models'
-    OUT.mkdir(parents=True, exist_ok=True)
-    TMP.mkdir(parents=True, exist_ok=True)
+    out_dir = Path(args.out)
+    (out_dir / 'models').mkdir(parents=True, exist_ok=True)
     top = max(args.dims)
     for spec in args.bag:
         task, bag = spec.split('=', 1)
         layout = 'paper' if task == 'pen' else task
         for seed in args.seeds:
-            out = OUT / f'{task}_seed{seed}.json'
+            out = out_dir / f'{task}_seed{seed}.json'
             if out.exists():
                 print(f'[{task} seed {seed}] done already: {out}', flush=True)
                 continue
@@ -114,7 +111,7 @@ def main() -> None:
                     if method == 'ppsr' and dim < 2:
                         continue  # its first direction is the fixed normaliser: d = 1 is spectral d = 1
                     suffix = '' if dim == top else f'_d{dim}'
-                    path = TMP / f'{task}_{method}{suffix}_seed{seed}.npz'
+                    path = out_dir / 'models' / f'{task}_{method}{suffix}_seed{seed}.npz'
                     seconds = train(Path(bag), method, seed, path, dim)
                     models.append((f'{method}{suffix}_seed{seed}', load_model(path)))
                     print(f'[{task} seed {seed}] trained {method} d={dim} in {seconds:.1f} s', flush=True)
@@ -130,7 +127,7 @@ def main() -> None:
             result['training'] = {name: m.meta['training'] for name, m in models}
             print('  belief quality', json.dumps(result['belief_quality']), flush=True)
             out.write_text(json.dumps(result, indent=2) + '\n')
-    summarise()
+    summarise(out_dir)
 
 
 def cell(v: list[float], pct: bool = False) -> str:
@@ -141,9 +138,9 @@ def cell(v: list[float], pct: bool = False) -> str:
     return f'{f(float(np.mean(v)))} ({f(min(v))}..{f(max(v))})'
 
 
-def summarise() -> None:
+def summarise(folder: Path = OUT) -> None:
     """``results/evaluation/README.md``: mean and spread over the training seeds."""
-    files = sorted(OUT.glob('*_seed*.json'))
+    files = sorted(folder.glob('*_seed*.json'))
     by_layout: dict[str, list[dict]] = {}
     for f in files:
         r = json.loads(f.read_text())
@@ -222,16 +219,16 @@ def summarise() -> None:
 
     for layout, runs in sorted(by_layout.items()):
         run0 = min(runs, key=lambda r: r['seed'])
-        lines.append(f'![steps, {layout}]({bars(run0, OUT).name})')
+        lines.append(f'![steps, {layout}]({bars(run0, folder).name})')
         for method in ('spectral', 'ppsr'):
-            model_path = TMP / f'{layout}_{method}_seed{run0["seed"] - 100}.npz'
+            model_path = folder / 'models' / f'{layout}_{method}_seed{run0["seed"] - 100}.npz'
             if model_path.exists():
-                fig = belief_space(load_model(model_path), OUT / f'belief_{layout}_{method}.png',
+                fig = belief_space(load_model(model_path), folder / f'belief_{layout}_{method}.png',
                                    layout='paper' if layout == 'pen' else layout)
                 lines.append(f'![belief space, {layout}, {method}]({fig.name})')
         lines.append('')
-    (OUT / 'README.md').write_text('\n'.join(lines) + '\n')
-    print(f'wrote {OUT / "README.md"}')
+    (folder / 'README.md').write_text('\n'.join(lines) + '\n')
+    print(f'wrote {folder / "README.md"}')
 
 
 if __name__ == '__main__':

@@ -152,11 +152,9 @@ class PenEnv:
 
     def step(self, actions: NDArray[np.integer], *, rows: NDArray[np.intp] | None = None) -> FloatArray:
         """Advance every pen by its push; returns the new readings (only ``rows``' when given)."""
-        if rows is None:
-            self.angles, self.collided = self.world.step(self.angles, actions)
-            return self.observe()
-        self.angles[rows], self.collided[rows] = self.world.step(self.angles[rows], actions)
-        return self._observe(self.angles[rows])
+        idx = slice(None) if rows is None else rows
+        self.angles[idx], self.collided[idx] = self.world.step(self.angles[idx], actions)
+        return self._observe(self.angles[idx])
 
     def observe(self) -> FloatArray:
         """Readings of the current angles, with the configured noise."""

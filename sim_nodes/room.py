@@ -109,9 +109,6 @@ def wrap_angle(theta: NDArray[np.float64] | float) -> NDArray[np.float64]:
     return (np.asarray(theta, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-_CHANNEL_SUM = np.tile(np.eye(3, dtype=np.float32), (IMAGE_SIZE * IMAGE_SIZE, 1))
-
-
 def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
     """``(..., 3)`` mean RGB of each image, in ``[0, 1]`` (exact integer sums, then one division).
 
@@ -121,12 +118,11 @@ def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
     images = np.asarray(images)
     lead = images.shape[:-3]
     flat = images.reshape(-1, int(np.prod(images.shape[-3:])))
+    pixels = flat.shape[1] // 3
     # channel sums as a float32 product: exact, since every partial sum of uint8 pixels is an
     # integer far below 2**24, and ten times faster than an integer reduction over a strided axis
-    channel_sum = _CHANNEL_SUM if flat.shape[1] == len(_CHANNEL_SUM) else \
-        np.tile(np.eye(3, dtype=np.float32), (flat.shape[1] // 3, 1))
-    sums = flat.astype(np.float32) @ channel_sum
-    return (sums.astype(np.float64) / ((flat.shape[1] // 3) * 255.0)).reshape(*lead, 3)
+    sums = flat.astype(np.float32) @ np.tile(np.eye(3, dtype=np.float32), (pixels, 1))
+    return (sums.astype(np.float64) / (pixels * 255.0)).reshape(*lead, 3)
 
 
 def _near(mean: NDArray[np.float64], colour: tuple[float, float, float]) -> NDArray[np.bool_]:
@@ -410,11 +406,9 @@ class RoomEnv:
         With ``rows``, only those robots move (``actions`` has one entry per row) and only their
         images are returned: the evaluation stops paying for finished episodes.
         """
-        if rows is None:
-            self.poses, self.collided = self.world.step(self.poses, actions)
-            return self.observe()
-        self.poses[rows], self.collided[rows] = self.world.step(self.poses[rows], actions)
-        return self._observe(self.poses[rows])
+        idx = slice(None) if rows is None else rows
+        self.poses[idx], self.collided[idx] = self.world.step(self.poses[idx], actions)
+        return self._observe(self.poses[idx])
 
     def observe(self) -> NDArray[np.uint8]:
         """Images of the current poses (with pixel noise when configured)."""

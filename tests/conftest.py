@@ -134,6 +134,20 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float) 
     return predicate()
 
 
+def listen(executor: object, name: str, topics: dict[str, tuple[type, str, object]]
+           ) -> tuple[object, dict[str, list]]:
+    """A probe node on ``executor`` that appends every message of ``topics`` (key: (type, topic, qos))
+    to ``got[key]``; returns the node and ``got``."""
+    import rclpy
+
+    node = rclpy.create_node(name, context=executor.context)  # type: ignore[attr-defined]
+    executor.add_node(node)  # type: ignore[attr-defined]
+    got: dict[str, list] = {key: [] for key in topics}
+    for key, (msg_type, topic, qos) in topics.items():
+        node.create_subscription(msg_type, topic, got[key].append, qos)
+    return node, got
+
+
 @pytest.fixture(scope='session')
 def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small P-PSR model with a policy, learned from the paper-layout sample bag (a few seconds)."""

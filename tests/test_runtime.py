@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import spin_until
+from conftest import listen, spin_until
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -41,18 +41,13 @@ def _choose_starts(model_path: Path) -> np.ndarray:
 
 
 def _collector(executor, ns: str):
-    import rclpy
     from ppsr_msgs.msg import Action, Belief, GroundTruth
 
     from ppsr_ros.qos import RELIABLE
 
-    node = rclpy.create_node('runtime_probe', context=executor.context)
-    executor.add_node(node)
-    got: dict[str, list] = {'action': [], 'gt': [], 'belief': []}
-    node.create_subscription(Action, f'{ns}/action', got['action'].append, RELIABLE)
-    node.create_subscription(GroundTruth, f'{ns}/ground_truth', got['gt'].append, RELIABLE)
-    node.create_subscription(Belief, f'{ns}/belief', got['belief'].append, RELIABLE)
-    return node, got
+    return listen(executor, 'runtime_probe', {'action': (Action, f'{ns}/action', RELIABLE),
+                                              'gt': (GroundTruth, f'{ns}/ground_truth', RELIABLE),
+                                              'belief': (Belief, f'{ns}/belief', RELIABLE)})
 
 
 def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: int) -> list[str]:

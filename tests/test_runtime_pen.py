@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, spin_until
+from conftest import REPO, listen, spin_until
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -41,7 +41,6 @@ def _offline(model_path: Path, starts: np.ndarray):  # noqa: ANN202
 
 
 def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor, processes) -> None:
-    import rclpy
     from ppsr_msgs.msg import Action, GroundTruth
 
     from ppsr_ros.qos import RELIABLE
@@ -57,12 +56,9 @@ def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor
     assert offline is not None
 
     ns = '/runtime_pen'
-    node = rclpy.create_node('pen_probe', context=executor.context)
-    executor.add_node(node)
-    actions: list = []
-    truth: list = []
-    node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
-    node.create_subscription(GroundTruth, f'{ns}/ground_truth', truth.append, RELIABLE)
+    _, got = listen(executor, 'pen_probe', {'action': (Action, f'{ns}/action', RELIABLE),
+                                            'gt': (GroundTruth, f'{ns}/ground_truth', RELIABLE)})
+    actions, truth = got['action'], got['gt']
     flat = ', '.join(repr(float(v)) for v in starts.ravel())
     sim = processes.start('pen_sim', '--ros-args', '-r', f'__ns:={ns}', '-p', 'noise:=0.0')
     runtime = processes.start('belief_runtime', '--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',

@@ -6,7 +6,7 @@ import signal
 
 import numpy as np
 import pytest
-from conftest import spin_until, wait_for
+from conftest import listen, spin_until, wait_for
 
 pytestmark = [pytest.mark.topic]
 
@@ -14,18 +14,13 @@ K, L = 3, 6
 
 
 def _listen(executor, ns: str, obs_type, obs_topic: str, name: str):
-    import rclpy
     from ppsr_msgs.msg import Action, GroundTruth
 
     from ppsr_ros.qos import RELIABLE, SENSOR
 
-    node = rclpy.create_node(name, context=executor.context)
-    executor.add_node(node)
-    got: dict[str, list] = {'action': [], 'gt': [], 'obs': []}
-    node.create_subscription(Action, f'{ns}/action', got['action'].append, RELIABLE)
-    node.create_subscription(GroundTruth, f'{ns}/ground_truth', got['gt'].append, RELIABLE)
-    node.create_subscription(obs_type, f'{ns}/{obs_topic}', got['obs'].append, SENSOR)
-    return node, got
+    return listen(executor, name, {'action': (Action, f'{ns}/action', RELIABLE),
+                                   'gt': (GroundTruth, f'{ns}/ground_truth', RELIABLE),
+                                   'obs': (obs_type, f'{ns}/{obs_topic}', SENSOR)})
 
 
 def _stamp(m) -> int:
