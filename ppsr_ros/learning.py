@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from ppsr_ros import _kernels
 from ppsr_ros.features import KernelFeatures, split_trace
 from ppsr_ros.traces import Traces
 
@@ -154,10 +155,10 @@ class BeliefFilter:
         self.initial = np.asarray(beta_star, dtype=np.float64) / (z if abs(z) > 1e-300 else 1.0)
         # logits of the kernel responses, up to a per-row constant (|o|^2) the softmax drops:
         # (o . c_i - |c_i|^2 / 2) / sigma^2
-        self._ct = np.ascontiguousarray(self.obs_centres.T) / self.sigma_obs ** 2
+        self._ct = np.ascontiguousarray(self.obs_centres.T / self.sigma_obs ** 2)
         self._c2 = (self.obs_centres ** 2).sum(1) / (2.0 * self.sigma_obs ** 2)
         n_act, n_obs, d, _ = self.operators.shape
-        self._ops_flat = self.operators.reshape(n_act, n_obs, d * d)
+        self._ops_flat = np.ascontiguousarray(self.operators.reshape(n_act, n_obs, d * d))
         self._inf_norm = 1e-9 * float(np.linalg.norm(self.beta_inf))
         self.belief = self.initial.copy()
         self.resets = 0
@@ -173,42 +174,46 @@ class BeliefFilter:
 
     def weights(self, obs: FloatArray) -> FloatArray:
         """Normalised kernel responses of one observation (log space)."""
-        return self._weights(np.asarray(obs, dtype=np.float64).reshape(1, -1))[0]
+        e, total = self._responses(np.asarray(obs, dtype=np.float64).reshape(1, -1))
+        return e[0] / total[0]
 
-    def _weights(self, obs: FloatArray) -> FloatArray:
-        logits = obs @ self._ct
-        logits -= self._c2
-        logits -= logits.max(axis=1, keepdims=True)
-        w = np.exp(logits, out=logits)
-        w /= w.sum(axis=1, keepdims=True)
-        return w
+    def _responses(self, obs: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Unnormalised kernel responses ``exp(logit - max)`` of each row and their sums."""
+        e = np.exp(_kernels.logits(obs, self._ct, self._c2))
+        return e, e.sum(axis=1)
 
     def update(self, action: int, obs: FloatArray) -> bool:
         """Condition the belief on ``(action, obs)``; False when the guard reset it.
 
-        The same code as :meth:`update_batch` with one row, so the live runtime and the vectorised
-        evaluation compute bit-identical beliefs.
+        The same row function as :meth:`update_batch` (one row), so the live runtime and the
+        vectorised evaluation compute bit-identical beliefs.
         """
-        new, bad = self.update_batch(self.belief[None, :], np.array([int(action)]), np.asarray(obs)[None, ...])
-        self.belief = new[0]
-        return not bool(bad[0])
+        a = int(action)
+        if not 0 <= a < len(self._ops_flat):
+            raise ValueError(f'action out of range 0..{len(self._ops_flat) - 1}: {a}')
+        e, total = self._responses(np.asarray(obs, dtype=np.float64).reshape(1, -1))
+        out = np.empty_like(self.belief)
+        reset = _kernels.filter_one(e[0], total[0], self._ops_flat, a, self.belief, self.beta_inf, self.initial,
+                                    self._inf_norm, out)
+        self.belief = out
+        self.resets += int(reset)
+        return not reset
 
     def update_batch(self, beliefs: FloatArray, actions: NDArray[np.integer], obs: FloatArray
                      ) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """:meth:`update` for N beliefs at once (same guard); returns the new beliefs and the reset mask."""
-        n, d = beliefs.shape
-        w = self._weights(np.asarray(obs, dtype=np.float64).reshape(n, -1))
-        actions = np.asarray(actions)
-        v = np.empty_like(beliefs)
-        for a in (np.unique(actions) if n > 1 else actions):
-            sel = actions == a
-            bt = (w[sel] @ self._ops_flat[a]).reshape(-1, d, d)  # sum_i w_i B_{a, i}
-            v[sel] = np.matmul(bt, beliefs[sel][:, :, None])[:, :, 0]
-        z = v @ self.beta_inf
-        with np.errstate(invalid='ignore', over='ignore'):
-            norm = np.sqrt(np.einsum('nd,nd->n', v, v))
-            bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(z) & (z > self._inf_norm * norm))
-        out = np.where(bad[:, None], self.initial[None, :], v / np.where(bad, 1.0, z)[:, None])
+        """:meth:`update` for N beliefs at once (same guard); returns the new beliefs and the reset mask.
+
+        The same row functions whatever N is (:mod:`ppsr_ros._kernels`: the logits, then numpy's
+        elementwise ``exp`` and row sums, then the operator sum, the step and the guard).
+        """
+        n = len(beliefs)
+        actions = np.asarray(actions, np.intp)
+        if n and (actions.min() < 0 or actions.max() >= len(self._ops_flat)):
+            raise ValueError(f'action out of range 0..{len(self._ops_flat) - 1}: {actions.min()}..{actions.max()}')
+        e, totals = self._responses(np.asarray(obs, dtype=np.float64).reshape(n, -1))
+        out, bad = _kernels.filter_rows(e, totals, self._ops_flat, actions,
+                                        np.ascontiguousarray(beliefs, dtype=np.float64), self.beta_inf,
+                                        self.initial, self._inf_norm)
         self.resets += int(bad.sum())
         return out, bad
 

@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
+from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
 
 __all__ = ['LOOKUP', 'Policy', 'Transitions', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
-LOOKUP = 'knn-merged-repeats'
+LOOKUP = 'knn-merged-repeats-index-ties'
 
 FloatArray = NDArray[np.float64]
 
@@ -50,90 +50,56 @@ class Transitions:
 
 
 class _Lookup:
-    """The k-NN look-up of one policy: every action's distinct points in one k-d tree.
+    """The k-NN look-up of one policy over every action's distinct belief points.
 
     Repeated points are merged (``np.unique`` on ``(action, scaled point)``): a merged point carries
     its multiplicity and the mean of its copies' values, and the ``k`` neighbours are taken by
-    multiplicity, the farthest merged point counted fractionally. So ``Q`` does not depend on how a
-    k-d tree breaks ties -- the thousands of transitions that start at the average initial state are
-    one point whose value is the mean over all of them, not over an arbitrary ten.
+    multiplicity, the farthest merged point counted fractionally. So ``Q`` does not depend on how
+    ties are broken -- the thousands of transitions that start at the average initial state are one
+    point whose value is the mean over all of them, not over an arbitrary ten.
 
-    All actions live in one tree, each action's points moved ``offset`` apart along an extra
-    coordinate, so one query call serves every action: the query of action ``a`` carries ``a *
-    offset`` there, and any neighbour from another action is at least ``offset`` away and masked.
-    That suits a single belief (the runtime: one call instead of one per action); large batches (the
-    evaluation) query one tree per action, which is twice as fast per query. Both find the exact
-    k nearest merged points by the same distance (the extra coordinate adds exactly 0), so the
-    live and the vectorised paths choose the same neighbours.
+    The search itself is the exact brute-force scan of :mod:`ppsr_ros._kernels` (equal distances go
+    to the lower point index), one compiled row function for a single live belief and for the
+    evaluation's batches alike, so both choose the same neighbours bit for bit.
     """
 
     def __init__(self, points: FloatArray, actions: NDArray[np.int64], scale: FloatArray, n_actions: int,
                  queried: NDArray[np.int64], neighbours: int) -> None:
-        scaled = points / scale
+        self.scale = np.ascontiguousarray(scale, np.float64)
+        scaled = points / self.scale
         keys = np.concatenate([actions[:, None].astype(np.float64), scaled], axis=1)
         uniq, self.inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         self.inverse = self.inverse.reshape(-1)
         self.counts = counts.astype(np.float64)
-        self.point_action = uniq[:, 0].astype(np.int64)
-        # far beyond any distance between points of one action (queries are clipped to the same box)
+        point_action = uniq[:, 0].astype(np.int64)  # sorted: each action's points are contiguous
+        self.starts = np.searchsorted(point_action, np.arange(n_actions + 1)).astype(np.intp)
+        self.index = _kernels.Index(np.ascontiguousarray(uniq[:, 1:]), self.starts)
+        # queries are clipped to a box far beyond any point, so a distance never overflows
         self.limit = 1e3 * (1.0 + float(np.abs(scaled).max(initial=0.0)))
-        self.offset = 1e3 * self.limit
-        # leaf sizes measured on filtered (drifting) beliefs: 64 / 48 are 35 % / 20 % faster than 16
-        self.tree = cKDTree(np.concatenate([uniq[:, 1:], uniq[:, :1] * self.offset], axis=1), leafsize=64)
-        self._points = uniq[:, 1:]
-        self._per_action: dict[int, tuple[cKDTree, NDArray[np.intp]]] = {}
         self.queried = np.asarray(queried, np.int64)
-        unique_per_action = np.bincount(self.point_action, minlength=n_actions)
-        self.k = min(neighbours, int(unique_per_action.max(initial=0)))
-        # neighbours each action's mean is over (fewer when an action has fewer transitions)
+        self.k = max(1, min(neighbours, int(np.diff(self.starts).max(initial=0))))
+        # neighbours each action's mean is over (fewer when an action has fewer transitions; 0: unseen)
         self.kk = np.minimum(np.bincount(actions, minlength=n_actions).astype(np.float64), float(neighbours))
-        # the usual case: every queried action has k distinct points, so no neighbour needs masking
-        self.plain = bool(len(self.queried)) and bool((unique_per_action[self.queried] >= self.k).all()) and \
-            bool((self.kk[self.queried] == self.k).all())
 
     def merged_values(self, values: FloatArray) -> FloatArray:
         """Mean of each merged point's copies."""
         return np.bincount(self.inverse, weights=values, minlength=len(self.counts)) / self.counts
 
-    def _action_tree(self, a: int) -> tuple[cKDTree, NDArray[np.intp]]:
-        if a not in self._per_action:
-            idx = np.flatnonzero(self.point_action == a)
-            # a missing neighbour (local index len(idx)) maps to the combined tree's sentinel
-            self._per_action[a] = (cKDTree(self._points[idx], leafsize=48), np.append(idx, self.tree.n))
-        return self._per_action[a]
+    def q_values(self, beliefs: FloatArray, merged: FloatArray) -> tuple[FloatArray, NDArray[np.intp]]:
+        """``(N, A')`` Q values of the queried actions (``-inf`` for one with no transitions), and each row's argmax."""
+        return _kernels.q_values(self.index, self.counts, self.kk, self.queried, self.k, merged,
+                                 _rows(beliefs), self.scale, self.limit)
 
-    def neighbours_of(self, scaled: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
-        """``(N, A', k)`` merged-point indices and weights (summing to 1 per row) for the queried actions."""
-        n, na = len(scaled), len(self.queried)
-        clipped = np.clip(scaled, -self.limit, self.limit)
-        if n * na < 256:
-            q = np.empty((n, na, scaled.shape[1] + 1))
-            q[:, :, :-1] = clipped[:, None, :]
-            q[:, :, -1] = self.queried[None, :] * self.offset
-            _, nn = self.tree.query(q.reshape(n * na, -1), k=self.k, workers=1)
-            nn = np.asarray(nn).reshape(n, na, self.k)
-        else:
-            nn = np.empty((n, na, self.k), np.intp)
-            for j, a in enumerate(self.queried):
-                tree, to_global = self._action_tree(int(a))
-                if tree.n == 0:
-                    nn[:, j] = self.tree.n
-                    continue
-                _, local = tree.query(clipped, k=self.k, workers=-1)
-                nn[:, j] = to_global[np.asarray(local).reshape(n, self.k)]
-        if self.plain:
-            m = self.counts[nn]
-            take = np.minimum(m, self.k - np.cumsum(m, axis=2) + m)
-            np.maximum(take, 0.0, out=take)
-            take /= self.k
-            return nn, take
-        valid = nn < self.tree.n
-        nn = np.where(valid, nn, 0)
-        valid &= self.point_action[nn] == self.queried[None, :, None]
-        m = np.where(valid, self.counts[nn], 0.0)
-        kk = self.kk[self.queried][None, :, None]
-        take = np.clip(kk - (np.cumsum(m, axis=2) - m), 0.0, m)
-        return nn, take / np.where(kk > 0, kk, 1.0)
+    def neighbours(self, beliefs: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
+        """``(N, A', k)`` merged-point indices and their weights (summing to 1 per seen action)."""
+        nn, take = _kernels.neighbours(self.index, self.counts, self.kk, self.queried, self.k,
+                                       _rows(beliefs), self.scale, self.limit)
+        nn[nn >= len(self.counts)] = 0  # a missing neighbour has weight 0
+        return nn, take
+
+
+def _rows(beliefs: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(np.atleast_2d(beliefs), dtype=np.float64)
 
 
 @dataclass
@@ -162,20 +128,17 @@ class Policy:
             self._cache[which] = (look, look.merged_values(self.backed_up))
         return self._cache[which]
 
-    def _q(self, beliefs: FloatArray, which: str) -> FloatArray:
+    def _q(self, beliefs: FloatArray, which: str) -> tuple[FloatArray, NDArray[np.intp]]:
         look, values = self._lookup(which)
-        nn, w = look.neighbours_of(np.atleast_2d(beliefs) / self.scale)
-        q = (w * values[nn]).sum(axis=2)
-        return q if look.plain else np.where(look.kk[look.queried][None, :] > 0, q, -np.inf)
+        return look.q_values(beliefs, values)
 
     def q_values(self, beliefs: FloatArray) -> FloatArray:
         """``(N, n_actions)`` Q values; ``-inf`` for actions never seen in the experience."""
-        return self._q(beliefs, 'all')
+        return self._q(beliefs, 'all')[0]
 
     def act(self, beliefs: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
-        """Greedy actions among the allowed ones, and their values."""
-        q = self._q(beliefs, 'allowed')
-        best = np.argmax(q, axis=1)
+        """Greedy actions among the allowed ones (the first of equal values), and their values."""
+        q, best = self._q(beliefs, 'allowed')
         return self.allowed[best], q[np.arange(len(q)), best]
 
     def require_converged(self) -> None:
@@ -235,7 +198,7 @@ def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[in
     seen = look.kk[allowed_arr] > 0
     if not seen.any():
         raise ValueError('the experience holds none of the allowed actions')
-    nn, w = look.neighbours_of(experience.next_states / scale)  # the same look-up as Policy.act
+    nn, w = look.neighbours(experience.next_states)  # the same neighbours as Policy.act
     nn, w = nn[:, seen], w[:, seen]
     r = experience.rewards
     cont = gamma * (~experience.terminal)

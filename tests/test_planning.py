@@ -47,7 +47,7 @@ def test_value_iteration_matches_the_exact_values_of_a_chain() -> None:
 
 def test_repeated_points_count_with_their_multiplicity() -> None:
     """300 transitions from one point (as from the average initial state) are one neighbour whose
-    value is the mean over all of them, not over whichever ten a k-d tree returns first."""
+    value is the mean over all of them, not over whichever ten a search happens to return first."""
     rewards = np.random.default_rng(0).normal(size=300) * 10.0
     far = np.stack([10.0 + np.arange(40), np.zeros(40)], axis=1)  # (10, 0), (11, 0), ... reward 1000
     states = np.vstack([np.zeros((300, 2)), far])
@@ -64,8 +64,8 @@ def test_repeated_points_count_with_their_multiplicity() -> None:
 
 
 def test_single_and_batch_look_ups_agree_exactly() -> None:
-    """The runtime asks about one belief at a time (one combined k-d tree query), the evaluation
-    about thousands (one tree per action): the same Q values, bit for bit."""
+    """The runtime asks about one belief at a time (the serial kernel), the evaluation about
+    thousands (the parallel one): the same Q values, bit for bit."""
     sim = simulate_traces('room', 2000, 3, seed=4)
     policy = plan(oracle_experience(sim, steps=3, rewards=reward_fn('room'), metric='room'), 'room')
     x = np.random.default_rng(1).normal(size=(400, 4)) * policy.scale + policy.points.mean(0)

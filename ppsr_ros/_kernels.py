@@ -1,0 +1,364 @@
+"""Compiled inner loops of the belief filter and the policy look-up (numba; no rclpy).
+
+Why compiled: one live step is a filter update plus a k-NN look-up over every action's belief
+points, and in numpy it was a few dozen calls on tiny arrays whose overhead was the cost
+(``benchmarks/filter_step.py``: 156 us against a 50 us target). Why these loops and not BLAS: the
+live runtime (one row) and the vectorised evaluation (many rows) must compute the same beliefs
+and actions bit for bit, and a BLAS matrix-vector product does not round like a row of a
+matrix-matrix product. Every row here is computed by one row function in a fixed order, whatever
+the batch; the batch entry points only spread rows over threads. numpy's elementwise ``exp`` and
+row sums sit in between (they too do not depend on the batch).
+
+The k-NN is exact. Each action's points are cut into leaves of 32 by median splits, and a query
+opens leaves in the order of their boxes' lower bounds until no closer point can remain. Filtered
+beliefs lie far from the planner's 3-step points (``results/evaluation/NOTES.md``), where a k-d
+tree visits many nodes; here about a tenth of the leaves are opened. Squared distances are summed
+coordinate by coordinate (the sum ``scipy.spatial.cKDTree`` forms), and equal distances go to the
+lower point index, so no result depends on the search order.
+
+No ``fastmath``: results must not depend on how LLVM reassociates sums.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ['Index', 'filter_one', 'filter_rows', 'leaves', 'logits', 'neighbours', 'q_values']
+
+_JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
+LEAF = 32  # points per leaf of the look-up's index
+
+
+# -- filter (Eq. 15) -----------------------------------------------------------------------------
+@nb.njit(**_JIT)
+def _logits_rows(obs, ct, c2, out, lo, hi):  # noqa: ANN001, ANN202
+    """``out[r] = obs[r] @ ct - c2``, less its maximum, for rows ``lo..hi-1``; each sum in column order.
+
+    The order of the additions within a row does not depend on how many rows are computed
+    together, so one row alone (the live step) and a block of rows (the evaluation) agree bit for
+    bit, which a BLAS matrix-vector and matrix-matrix product do not. Eight columns per pass keep
+    the accumulators in cache (the additions stay in order).
+    """
+    n_in, n_out = ct.shape
+    for r in range(lo, hi):
+        for j in range(n_out):
+            out[r, j] = 0.0
+    n8 = n_in - n_in % 8
+    for p in range(0, n8, 8):
+        c0, c1, c2_, c3 = ct[p], ct[p + 1], ct[p + 2], ct[p + 3]
+        c4, c5, c6, c7 = ct[p + 4], ct[p + 5], ct[p + 6], ct[p + 7]
+        for r in range(lo, hi):
+            x0, x1, x2, x3 = obs[r, p], obs[r, p + 1], obs[r, p + 2], obs[r, p + 3]
+            x4, x5, x6, x7 = obs[r, p + 4], obs[r, p + 5], obs[r, p + 6], obs[r, p + 7]
+            o = out[r]
+            for j in range(n_out):
+                o[j] = (((((((o[j] + x0 * c0[j]) + x1 * c1[j]) + x2 * c2_[j]) + x3 * c3[j]) + x4 * c4[j])
+                         + x5 * c5[j]) + x6 * c6[j]) + x7 * c7[j]
+    for p in range(n8, n_in):
+        row = ct[p]
+        for r in range(lo, hi):
+            x = obs[r, p]
+            o = out[r]
+            for j in range(n_out):
+                o[j] += x * row[j]
+    for r in range(lo, hi):
+        top = -np.inf
+        for j in range(n_out):
+            out[r, j] -= c2[j]
+            top = max(top, out[r, j])
+        for j in range(n_out):
+            out[r, j] -= top
+
+
+@nb.njit(parallel=True, **_JIT)
+def _logits_parallel(obs, ct, c2, out, block):  # noqa: ANN001, ANN202
+    n = obs.shape[0]
+    for b in nb.prange((n + block - 1) // block):
+        _logits_rows(obs, ct, c2, out, b * block, min(n, (b + 1) * block))
+
+
+def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
+    """``obs @ ct - c2`` for ``(N, D)`` observations, less each row's maximum, in a fixed order.
+
+    See :func:`_logits_rows`.
+    """
+    obs = np.ascontiguousarray(obs, dtype=np.float64)
+    out = np.empty((len(obs), ct.shape[1]))
+    if len(obs) > 8:
+        _logits_parallel(obs, ct, c2, out, 8)
+    else:
+        _logits_rows(obs, ct, c2, out, 0, len(obs))
+    return out
+
+
+@nb.njit(**_JIT)
+def _filter_row(e, total, ops_flat, belief, beta_inf, initial, inf_norm, out):  # noqa: ANN001, ANN202
+    """One update from the kernel responses ``e / total``; returns True when the guard reset it."""
+    n_obs = e.shape[0]
+    dd = ops_flat.shape[1]
+    d = belief.shape[0]
+    bt = np.zeros(dd)
+    for i in range(n_obs):
+        wi = e[i] / total
+        for j in range(dd):
+            bt[j] += wi * ops_flat[i, j]
+    z = 0.0
+    sq = 0.0
+    finite = True
+    for r in range(d):
+        s = 0.0
+        for c in range(d):
+            s += bt[r * d + c] * belief[c]
+        out[r] = s
+        z += s * beta_inf[r]
+        sq += s * s
+        finite = finite and np.isfinite(s)
+    if not (finite and np.isfinite(z) and z > inf_norm * np.sqrt(sq)):
+        out[:] = initial
+        return True
+    for r in range(d):
+        out[r] = out[r] / z
+    return False
+
+
+@nb.njit(**_JIT)
+def filter_one(e, total, ops_flat, action, belief, beta_inf, initial, inf_norm, out):  # noqa: ANN001, ANN201
+    """The live step: :func:`filter_rows` for one row, without the array plumbing (True: guard reset)."""
+    return _filter_row(e, total, ops_flat[action], belief, beta_inf, initial, inf_norm, out)
+
+
+@nb.njit(**_JIT)
+def _filter_serial(e, totals, ops_flat, actions, beliefs, beta_inf, initial, inf_norm, out, bad):  # noqa: ANN001, ANN202
+    for n in range(beliefs.shape[0]):
+        bad[n] = _filter_row(e[n], totals[n], ops_flat[actions[n]], beliefs[n], beta_inf, initial, inf_norm, out[n])
+
+
+@nb.njit(parallel=True, **_JIT)
+def _filter_parallel(e, totals, ops_flat, actions, beliefs, beta_inf, initial, inf_norm, out, bad):  # noqa: ANN001, ANN202
+    for n in nb.prange(beliefs.shape[0]):
+        bad[n] = _filter_row(e[n], totals[n], ops_flat[actions[n]], beliefs[n], beta_inf, initial, inf_norm, out[n])
+
+
+def filter_rows(e: np.ndarray, totals: np.ndarray, ops_flat: np.ndarray, actions: np.ndarray, beliefs: np.ndarray,
+                beta_inf: np.ndarray, initial: np.ndarray, inf_norm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (15) for each row from its kernel responses ``e / totals``: the weighted operator sum, the step, the guard.
+
+    Returns the new beliefs and the mask of rows the guard reset to ``initial``.
+    """
+    out = np.empty_like(beliefs)
+    bad = np.empty(len(beliefs), np.bool_)
+    run = _filter_parallel if len(beliefs) > 64 else _filter_serial
+    run(e, totals, ops_flat, actions, beliefs, beta_inf, initial, inf_norm, out, bad)
+    return out, bad
+
+
+# -- k-NN look-up over merged belief points ------------------------------------------------------
+def leaves(points: np.ndarray, starts: np.ndarray, size: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut each action's points into leaves of at most ``size`` by median splits along the widest coordinate.
+
+    Returns ``order`` (the points' order, leaf after leaf, each action's leaves together),
+    ``leaf_starts`` (leaf ``l`` is ``order[leaf_starts[l]:leaf_starts[l + 1]]``) and ``action_leaves``
+    (action ``a`` owns leaves ``action_leaves[a]..action_leaves[a+1]-1``).
+    """
+    order: list[np.ndarray] = []
+    bounds = [0]
+    action_leaves = [0]
+    for a in range(len(starts) - 1):
+        stack = [np.arange(starts[a], starts[a + 1])]
+        while stack:
+            idx = stack.pop()
+            if len(idx) <= size:
+                if len(idx):
+                    order.append(idx)
+                    bounds.append(bounds[-1] + len(idx))
+                continue
+            x = points[idx]
+            axis = int(np.argmax(x.max(0) - x.min(0)))
+            split = np.argsort(x[:, axis], kind='stable')
+            half = len(idx) // 2
+            stack += [idx[split[half:]], idx[split[:half]]]
+        action_leaves.append(len(bounds) - 1)
+    return (np.concatenate(order) if order else np.zeros(0, np.intp)).astype(np.intp), \
+        np.asarray(bounds, np.intp), np.asarray(action_leaves, np.intp)
+
+
+@nb.njit(**_JIT)
+def _nearest(points_t, order, leaf_starts, box_lo, box_hi, la, lb, q, k, nn, dist, gaps, buf):  # noqa: ANN001, ANN202
+    """The k nearest points of leaves ``la..lb-1`` by (distance, index) into ``nn``/``dist``, exactly.
+
+    A leaf is opened in the order of its box's lower bound and only while that bound does not exceed
+    the k-th distance found. The bound is summed like a distance from per-coordinate gaps no larger
+    than any point's, and rounding is monotone, so no point that belongs among the k is skipped.
+    """
+    d = points_t.shape[0]
+    sentinel = points_t.shape[1]
+    for t in range(k):
+        nn[t] = sentinel
+        dist[t] = np.inf
+    n_leaves = lb - la
+    for li in range(n_leaves):
+        g = 0.0
+        for c in range(d):
+            x = 0.0
+            if q[c] < box_lo[la + li, c]:
+                x = box_lo[la + li, c] - q[c]
+            elif q[c] > box_hi[la + li, c]:
+                x = q[c] - box_hi[la + li, c]
+            g += x * x
+        gaps[li] = g
+    worst = np.inf
+    worst_i = sentinel
+    while True:  # the nearest unopened leaf next (a few are opened: cheaper than sorting them all)
+        v = -1
+        g = np.inf
+        for li in range(n_leaves):
+            if gaps[li] < g:
+                g = gaps[li]
+                v = li
+        if v < 0 or g > worst:
+            break
+        gaps[v] = np.inf
+        leaf = la + v
+        start = leaf_starts[leaf]
+        m = leaf_starts[leaf + 1] - start
+        for i in range(m):
+            diff = points_t[0, start + i] - q[0]
+            buf[i] = diff * diff
+        for c in range(1, d):
+            qc = q[c]
+            for i in range(m):
+                diff = points_t[c, start + i] - qc
+                buf[i] += diff * diff
+        for i in range(m):
+            s = buf[i]
+            p = order[start + i]
+            if s < worst or (s == worst and p < worst_i):
+                t = k - 1
+                while t > 0 and (dist[t - 1] > s or (dist[t - 1] == s and nn[t - 1] > p)):
+                    dist[t] = dist[t - 1]
+                    nn[t] = nn[t - 1]
+                    t -= 1
+                dist[t] = s
+                nn[t] = p
+                worst = dist[k - 1]
+                worst_i = nn[k - 1]
+
+
+@nb.njit(**_JIT)
+def _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf):  # noqa: ANN001, ANN202
+    """Neighbours and their weights (multiplicity, the farthest counted fractionally) for one belief."""
+    points_t, order, leaf_starts, box_lo, box_hi, action_leaves = index
+    d, n = points_t.shape
+    q = np.empty(d)
+    for c in range(d):
+        q[c] = min(max(belief[c] / scale[c], -limit), limit)
+    dist = np.empty(k)
+    gaps = np.empty(box_lo.shape[0])
+    for j in range(queried.shape[0]):
+        a = queried[j]
+        _nearest(points_t, order, leaf_starts, box_lo, box_hi, action_leaves[a], action_leaves[a + 1], q, k,
+                 nn[j], dist, gaps, buf)
+        before = 0.0
+        for t in range(k):
+            m = counts[nn[j, t]] if nn[j, t] < n else 0.0
+            x = min(max(kk[a] - before, 0.0), m)
+            take[j, t] = x / kk[a] if kk[a] > 0 else 0.0
+            before += m
+
+
+@nb.njit(**_JIT)
+def _q_row(index, counts, kk, queried, k, values, belief, scale, limit, q, nn, take, buf):  # noqa: ANN001, ANN202
+    _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf)
+    n = counts.shape[0]
+    for j in range(queried.shape[0]):
+        if kk[queried[j]] <= 0:
+            q[j] = -np.inf
+            continue
+        s = 0.0
+        for t in range(k):
+            if nn[j, t] < n:
+                s += take[j, t] * values[nn[j, t]]
+        q[j] = s
+
+
+@nb.njit(**_JIT)
+def _q_rows(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, lo, hi):  # noqa: ANN001, ANN202
+    """Rows ``lo..hi-1``: Q values and the first action of largest Q (``np.argmax``'s choice)."""
+    nn = np.empty((queried.shape[0], k), np.intp)
+    take = np.empty((queried.shape[0], k))
+    buf = np.empty(LEAF)
+    for n in range(lo, hi):
+        _q_row(index, counts, kk, queried, k, values, beliefs[n], scale, limit, q[n], nn, take, buf)
+        j_best = 0
+        for j in range(1, queried.shape[0]):
+            if q[n, j] > q[n, j_best]:
+                j_best = j
+        best[n] = j_best
+
+
+@nb.njit(**_JIT)
+def _q_serial(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, chunks):  # noqa: ANN001, ANN202
+    _q_rows(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, 0, beliefs.shape[0])
+
+
+@nb.njit(parallel=True, **_JIT)
+def _q_parallel(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, chunks):  # noqa: ANN001, ANN202
+    rows = beliefs.shape[0]
+    for c in nb.prange(chunks):
+        _q_rows(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, c * rows // chunks,
+                (c + 1) * rows // chunks)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _neighbours_parallel(index, counts, kk, queried, k, beliefs, scale, limit, nn, take):  # noqa: ANN001, ANN202
+    for n in nb.prange(beliefs.shape[0]):
+        buf = np.empty(LEAF)
+        _row(index, counts, kk, queried, k, beliefs[n], scale, limit, nn[n], take[n], buf)
+
+
+class Index:
+    """Merged points grouped by action and cut into leaves (:func:`leaves`), as the kernels read them.
+
+    Args:
+        points: ``(n, d)`` scaled points, each action's contiguous (``starts``, as ``np.unique`` sorts).
+        starts: ``(A + 1,)`` action ``a`` owns rows ``starts[a]..starts[a+1]-1``.
+    """
+
+    def __init__(self, points: np.ndarray, starts: np.ndarray) -> None:
+        order, leaf_starts, action_leaves = leaves(points, starts, LEAF)
+        stored = points[order]
+        lo = np.array([stored[a:b].min(0) for a, b in zip(leaf_starts[:-1], leaf_starts[1:], strict=True)])
+        hi = np.array([stored[a:b].max(0) for a, b in zip(leaf_starts[:-1], leaf_starts[1:], strict=True)])
+        shape = (0, points.shape[1])
+        self.arrays = (np.ascontiguousarray(stored.T), order, leaf_starts,
+                       np.ascontiguousarray(lo.reshape(shape) if not len(lo) else lo),
+                       np.ascontiguousarray(hi.reshape(shape) if not len(hi) else hi), action_leaves)
+        self.n = len(points)
+
+
+def q_values(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarray, k: int, values: np.ndarray,
+             beliefs: np.ndarray, scale: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, len(queried))`` Q values, and per row the first position of the largest.
+
+    Each Q is an action's multiplicity-weighted mean value over its k nearest points; ``counts`` and
+    ``values`` are per merged point; ``kk[a]`` is how many transitions action ``a``'s mean is over
+    (``-inf`` where 0). Beliefs are divided by ``scale`` and clipped to ``+-limit``.
+    """
+    q = np.empty((len(beliefs), len(queried)))
+    best = np.empty(len(beliefs), np.intp)
+    args = (index.arrays, counts, kk, queried, k, values, beliefs, scale, limit, q, best)
+    if len(beliefs) > 16:
+        _q_parallel(*args, 8 * nb.get_num_threads())
+    else:
+        _q_serial(*args, 1)
+    return q, best
+
+
+def neighbours(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarray, k: int,
+               beliefs: np.ndarray, scale: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, len(queried), k)`` merged-point indices (``index.n`` where missing) and weights of :func:`q_values`."""
+    nn = np.empty((len(beliefs), len(queried), k), np.intp)
+    take = np.empty((len(beliefs), len(queried), k))
+    _neighbours_parallel(index.arrays, counts, kk, queried, k, beliefs, scale, limit, nn, take)
+    return nn, take

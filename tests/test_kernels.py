@@ -1,0 +1,98 @@
+"""The compiled look-up and filter against plain numpy references: the exact k nearest points (ties
+to the lower index), far and near queries, actions with few or no points, and the filter's single
+and batch paths bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ppsr_ros import _kernels
+from ppsr_ros.learning import BeliefFilter
+from ppsr_ros.planning import Transitions, value_iteration
+
+
+def _reference_neighbours(points: np.ndarray, actions: np.ndarray, query: np.ndarray, a: int, k: int) -> np.ndarray:
+    """The k nearest points of action ``a`` by (squared distance summed coordinate by coordinate, index)."""
+    idx = np.flatnonzero(actions == a)
+    d2 = np.zeros(len(idx))
+    for c in range(points.shape[1]):
+        d2 = d2 + (points[idx, c] - query[c]) ** 2
+    return idx[np.lexsort((idx, d2))[:k]]
+
+
+def _index(points: np.ndarray, actions: np.ndarray, n_actions: int) -> tuple[_kernels.Index, np.ndarray]:
+    order = np.argsort(actions, kind='stable')
+    assert (order == np.arange(len(order))).all(), 'the test keeps points grouped by action'
+    starts = np.searchsorted(actions, np.arange(n_actions + 1)).astype(np.intp)
+    return _kernels.Index(points, starts), starts
+
+
+@pytest.mark.parametrize('dim', [1, 3, 5])
+def test_nearest_points_are_exact_far_and_near(dim: int) -> None:
+    rng = np.random.default_rng(dim)
+    n_actions, k = 4, 10
+    actions = np.sort(rng.integers(0, n_actions, size=3000))
+    points = rng.normal(size=(3000, dim)) * rng.uniform(0.2, 3.0, size=dim)
+    points[100:140] = points[50]  # repeated coordinates: equal distances, ties go to the lower index
+    index, _ = _index(points, actions, n_actions)
+    queries = np.vstack([points[rng.integers(0, 3000, 100)],                          # on points
+                         points[rng.integers(0, 3000, 100)] + rng.normal(0, 0.05, (100, dim)),  # near
+                         rng.normal(size=(100, dim)) * 60.0])                          # far outside
+    counts = np.ones(3000)
+    kk = np.full(n_actions, float(k))
+    queried = np.arange(n_actions)
+    nn, take = _kernels.neighbours(index, counts, kk, queried, k, queries, np.ones(dim), 1e9)
+    for i, q in enumerate(queries):
+        for j in range(n_actions):
+            assert np.array_equal(nn[i, j], _reference_neighbours(points, actions, q, j, k)), (i, j)
+    assert np.allclose(take, 1.0 / k)
+
+
+def test_symmetric_ties_go_to_the_lower_index() -> None:
+    """Points at exactly the same distance on both sides of the query: the lower indices win."""
+    points = np.array([[-1.0], [1.0], [-2.0], [2.0], [3.0]])
+    index, _ = _index(points, np.zeros(5, np.int64), 1)
+    nn, _ = _kernels.neighbours(index, np.ones(5), np.array([3.0]), np.array([0]), 3, np.zeros((1, 1)),
+                                np.ones(1), 1e9)
+    assert nn[0, 0].tolist() == [0, 1, 2]
+
+
+def test_few_points_and_unseen_actions() -> None:
+    """An action with 2 transitions averages over 2; an action with none is -inf and never chosen."""
+    states = np.array([[0.0], [1.0], [5.0], [6.0], [7.0]])
+    actions = np.array([0, 0, 1, 1, 1])
+    rewards = np.array([10.0, 20.0, 1.0, 2.0, 3.0])
+    exp = Transitions(states, actions, rewards, states.copy(), np.ones(5, bool))
+    policy = value_iteration(exp, n_actions=3, neighbours=3, gamma=0.5)
+    q = policy.q_values(np.array([[0.5]]))[0]
+    assert q[0] == pytest.approx(15.0) and q[1] == pytest.approx(2.0) and q[2] == -np.inf
+    assert policy.act(np.array([[0.5], [6.0]]))[0].tolist() == [0, 0]
+
+
+def test_filter_single_steps_equal_the_batch_bit_for_bit() -> None:
+    """The runtime's one-row updates and the evaluation's batches: the same beliefs over a long run."""
+    rng = np.random.default_rng(3)
+    n_act, n_obs, d, dim_o, n = 3, 40, 4, 30, 64
+    ops = rng.normal(size=(n_act, n_obs, d, d)) * 0.3 + np.eye(d)
+    beta_star, beta_inf = np.abs(rng.normal(size=d)) + 0.5, np.r_[1.0, np.zeros(d - 1)]
+    centres = rng.random((n_obs, dim_o))
+    batch = BeliefFilter(ops, beta_star, beta_inf, centres, 0.8)
+    singles = [BeliefFilter(ops, beta_star, beta_inf, centres, 0.8) for _ in range(n)]
+    beliefs = np.tile(batch.initial, (n, 1))
+    for _ in range(40):
+        acts, obs = rng.integers(0, n_act, n), rng.random((n, dim_o))
+        beliefs, bad = batch.update_batch(beliefs, acts, obs)
+        for i, f in enumerate(singles):
+            assert f.update(int(acts[i]), obs[i]) == (not bad[i])
+        assert np.array_equal(np.array([f.belief for f in singles]), beliefs)
+    # and the step is Eq. (15): a numpy reference, to rounding
+    f = singles[0]
+    prev, o = f.belief.copy(), rng.random(dim_o)
+    w = np.exp(-((centres - o) ** 2).sum(1) / (2 * 0.8 ** 2))
+    w /= w.sum()
+    v = np.einsum('i,ide->de', w, ops[1]) @ prev
+    if f.update(1, o):
+        assert np.allclose(f.belief, v / (beta_inf @ v), rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match='action out of range'):
+        f.update(3, o)
