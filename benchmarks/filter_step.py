@@ -56,7 +56,7 @@ def main() -> None:
     env = RoomEnv(1, seed=0)
     walk = np.random.default_rng(0).integers(0, 6, size=256)
     images = np.stack([env.step(walk[t:t + 1]).reshape(-1) for t in range(len(walk))]) / 255.0
-    policy.act(filt.belief[None, :])  # build the look-up trees once
+    policy.act(filt.belief[None, :])  # build the look-up's index and load the kernels once
 
     i = [0]
 

@@ -154,7 +154,7 @@ def filter_rows(e: np.ndarray, totals: np.ndarray, ops_flat: np.ndarray, actions
 
 
 # -- k-NN look-up over merged belief points ------------------------------------------------------
-def leaves(points: np.ndarray, starts: np.ndarray, size: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def leaves(points: np.ndarray, starts: np.ndarray, size: int = LEAF) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cut each action's points into leaves of at most ``size`` by median splits along the widest coordinate.
 
     Returns ``order`` (the points' order, leaf after leaf, each action's leaves together),
@@ -326,14 +326,12 @@ class Index:
     """
 
     def __init__(self, points: np.ndarray, starts: np.ndarray) -> None:
-        order, leaf_starts, action_leaves = leaves(points, starts, LEAF)
+        order, leaf_starts, action_leaves = leaves(points, starts)
         stored = points[order]
-        lo = np.array([stored[a:b].min(0) for a, b in zip(leaf_starts[:-1], leaf_starts[1:], strict=True)])
-        hi = np.array([stored[a:b].max(0) for a, b in zip(leaf_starts[:-1], leaf_starts[1:], strict=True)])
-        shape = (0, points.shape[1])
-        self.arrays = (np.ascontiguousarray(stored.T), order, leaf_starts,
-                       np.ascontiguousarray(lo.reshape(shape) if not len(lo) else lo),
-                       np.ascontiguousarray(hi.reshape(shape) if not len(hi) else hi), action_leaves)
+        spans = list(zip(leaf_starts[:-1], leaf_starts[1:], strict=True))
+        lo = np.array([stored[a:b].min(0) for a, b in spans]).reshape(-1, points.shape[1])
+        hi = np.array([stored[a:b].max(0) for a, b in spans]).reshape(-1, points.shape[1])
+        self.arrays = (np.ascontiguousarray(stored.T), order, leaf_starts, lo, hi, action_leaves)
         self.n = len(points)
 
 

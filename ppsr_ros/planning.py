@@ -72,12 +72,12 @@ class _Lookup:
         self.inverse = self.inverse.reshape(-1)
         self.counts = counts.astype(np.float64)
         point_action = uniq[:, 0].astype(np.int64)  # sorted: each action's points are contiguous
-        self.starts = np.searchsorted(point_action, np.arange(n_actions + 1)).astype(np.intp)
-        self.index = _kernels.Index(np.ascontiguousarray(uniq[:, 1:]), self.starts)
+        starts = np.searchsorted(point_action, np.arange(n_actions + 1)).astype(np.intp)
+        self.index = _kernels.Index(np.ascontiguousarray(uniq[:, 1:]), starts)
         # queries are clipped to a box far beyond any point, so a distance never overflows
         self.limit = 1e3 * (1.0 + float(np.abs(scaled).max(initial=0.0)))
         self.queried = np.asarray(queried, np.int64)
-        self.k = max(1, min(neighbours, int(np.diff(self.starts).max(initial=0))))
+        self.k = max(1, min(neighbours, int(np.diff(starts).max(initial=0))))
         # neighbours each action's mean is over (fewer when an action has fewer transitions; 0: unseen)
         self.kk = np.minimum(np.bincount(actions, minlength=n_actions).astype(np.float64), float(neighbours))
 

@@ -79,8 +79,9 @@ class RuntimeNode(Node):
         self.model_id = self.model.model_id
         # compile the filter's and the look-up's kernels (or load them from numba's cache) now, not on the
         # first observation
-        self.model.make_filter().update(0, np.zeros(self.obs_dim))
-        self.policy.act(self.model.make_filter().belief[None, :])
+        warm = self.model.make_filter()
+        warm.update(0, np.zeros(self.obs_dim))
+        self.policy.act(warm.belief[None, :])
         self.filter = self.model.make_filter()
         self.episodes = int(self.get_parameter('episodes').value)
         self.max_steps = int(self.get_parameter('max_steps').value)
