@@ -23,10 +23,10 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from ppsr_ros.errors import BagError
 from ppsr_ros.interfaces import typestore
+from ppsr_ros.mcap_writer import McapWriter
 
 __all__ = [
     'BagInfo',
@@ -105,7 +105,7 @@ class BagWriter:
         self._stem = file_stem or self.path.name
         if self.path.exists():
             raise BagError(f'{self.path}: exists; refusing to overwrite a bag')
-        kinds = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+        kinds = {'zstd': 'zstd', 'lz4': 'lz4', 'none': ''}
         if compression not in kinds:
             raise BagError(f'unknown compression {compression!r}; expected one of {sorted(kinds)}')
         try:
@@ -120,10 +120,8 @@ class BagWriter:
         self._channel_ids: dict[str, int] = {}
         self._files: list[dict[str, Any]] = []
         self._stream: Any = None
-        self._writer: Writer | None = None
+        self._writer: McapWriter | None = None
         self._file_start_ns: int | None = None
-        self.start_ns: int | None = None
-        self.end_ns = 0
         self.closed = False
         self._open_file()
 
@@ -149,26 +147,25 @@ class BagWriter:
         self.topics[name] = TopicInfo(name, msgtype, 0, store.hash_rihs01(msgtype), list(qos))
         self._register(name)
 
-    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        """Append one serialised message (CDR bytes) received at ``timestamp_ns``."""
-        assert self._writer is not None, 'bag is closed'
-        if (self._max_bytes and self._stream.tell() >= self._max_bytes) or (
-                self._max_ns and self._file_start_ns is not None
-                and timestamp_ns - self._file_start_ns >= self._max_ns):
-            self._close_file()
-            self._open_file()
-        info = self.topics[topic]
-        info.count += 1
-        self._files[-1]['message_count'] += 1
-        self._files[-1]['end'] = max(self._files[-1]['end'], timestamp_ns)
+    def write(self, topic: str, timestamp_ns: int, data: bytes, publish_ns: int = 0) -> None:
+        """Append one serialised message (CDR bytes) received at ``timestamp_ns``.
+
+        ``publish_ns`` is the publisher's send time when known (the MCAP publish time); the receive
+        time stands in for it otherwise.
+        """
+        writer = self._writer
+        assert writer is not None, 'bag is closed'
         if self._file_start_ns is None:
             self._file_start_ns = timestamp_ns
-            self._files[-1]['start'] = timestamp_ns
-        if self.start_ns is None:
-            self.start_ns = timestamp_ns
-        self.end_ns = max(self.end_ns, timestamp_ns)
-        self._writer.add_message(self._channel_ids[topic], timestamp_ns, data, timestamp_ns,
-                                 sequence=info.count)
+        elif (self._max_ns and timestamp_ns - self._file_start_ns >= self._max_ns) or (
+                self._max_bytes and self._stream.tell() >= self._max_bytes):
+            self._close_file()
+            self._open_file()
+            self._file_start_ns = timestamp_ns
+            writer = self._writer
+        info = self.topics[topic]
+        info.count += 1
+        writer.add_message(self._channel_ids[topic], timestamp_ns, data, publish_ns or timestamp_ns, info.count)
 
     def flush(self) -> None:
         """Finish the chunk in progress and push it to the operating system (survives SIGKILL)."""
@@ -187,7 +184,7 @@ class BagWriter:
     def _open_file(self) -> None:
         name = f'{self._stem}_{len(self._files)}.mcap'
         self._stream = open(self.path / name, 'wb')  # noqa: SIM115 (closed in _close_file)
-        self._writer = Writer(self._stream, chunk_size=self._chunk_bytes, compression=self._compression)
+        self._writer = McapWriter(self._stream, chunk_bytes=self._chunk_bytes, compression=self._compression)
         self._writer.start(profile='ros2', library='ppsr_ros')
         self._files.append({'path': name, 'start': 0, 'end': 0, 'message_count': 0})
         self._file_start_ns = None
@@ -210,6 +207,8 @@ class BagWriter:
         if self._writer is not None:
             self._writer.finish()
             self._stream.close()
+            start, end = self._writer.message_times
+            self._files[-1].update(start=start, end=end, message_count=self._writer.message_count)
             self._writer = None
 
 
@@ -433,7 +432,7 @@ def _rewrite(file: Path, schemas: dict[int, Schema], channels: dict[int, Channel
              messages: list[Message]) -> None:
     tmp = file.with_suffix('.mcap.tmp')
     with open(tmp, 'wb') as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer = McapWriter(stream, compression='zstd')
         writer.start(profile='ros2', library='ppsr_ros recover')
         schema_map = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in schemas.items()}
         channel_map = {

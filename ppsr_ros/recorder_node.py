@@ -66,12 +66,10 @@ class RecorderNode(Node):
                 file_stem=str(self.get_parameter('file_stem').value))
         except BagError as exc:
             raise PpsrError(str(exc)) from exc
-        self.counts: dict[str, int] = {}
         self.gaps: dict[str, int] = {}
         self._busy_s = 0.0       # seconds inside the subscription callbacks
         self._wakeups = 0        # callbacks run by the executor
         self._in_callbacks = 0   # messages they recorded
-        self._last_seq: dict[str, int] = {}
         self._single_pub: dict[str, bool] = {}
         self._subs: dict[str, Any] = {}
         self.create_timer(0.1, self._discover)
@@ -103,7 +101,6 @@ class RecorderNode(Node):
                 self.get_logger().error(str(exc), throttle_duration_sec=5.0)
                 continue
             msg_cls = _import_type(msgtype)
-            self.counts[topic] = 0
             self.gaps[topic] = 0
             self._single_pub[topic] = len(infos) == 1
             self._subs[topic] = self.create_subscription(
@@ -111,21 +108,25 @@ class RecorderNode(Node):
 
     def _callback(self, topic: str) -> Any:
         write = self.writer.write
-        counts, gaps, last, single = self.counts, self.gaps, self._last_seq, self._single_pub
+        counted = self.writer.topics[topic]
+        single, gaps = self._single_pub, self.gaps
         subs = self._subs
+        time_ns = time.time_ns
+        prev = -1  # the last publication sequence number seen
 
         def record(data: bytes, info: dict[str, Any]) -> None:
-            write(topic, time.time_ns(), data)
-            counts[topic] += 1
-            seq = info.get('publication_sequence_number', 0)
-            prev = last.get(topic)
-            if prev is not None and single[topic] and seq > prev + 1:
+            nonlocal prev
+            # Log time: when this node's DDS reader received the message, not when Python got to
+            # it -- a drained batch would otherwise share one time. Publish time: the sender's stamp.
+            write(topic, info.get('received_timestamp') or time_ns(), data, info.get('source_timestamp') or 0)
+            seq = info.get('publication_sequence_number') or 0
+            if seq > prev + 1 and prev >= 0 and single[topic]:
                 gaps[topic] += seq - prev - 1
-            last[topic] = seq
+            prev = seq
 
         def on_message(data: bytes, info: dict[str, Any]) -> None:
             started = time.perf_counter()
-            before = counts[topic]
+            before = counted.count
             record(data, info)
             # Drain what else is waiting (bounded) before returning to the executor: one executor
             # wake-up per message is what limits a Python recorder, not the MCAP writer.
@@ -139,14 +140,19 @@ class RecorderNode(Node):
             # where the time goes, for the stop report: two clock reads per wake-up, not per message
             self._busy_s += time.perf_counter() - started
             self._wakeups += 1
-            self._in_callbacks += counts[topic] - before
+            self._in_callbacks += counted.count - before
 
         return on_message
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages recorded per subscribed topic."""
+        return {topic: self.writer.topics[topic].count for topic in self._subs}
 
     def stop(self) -> dict[str, Any]:
         """Close the bag; returns the per-topic report."""
         self.writer.close()
-        report: dict[str, Any] = {'bag': str(self.writer.path), 'counts': dict(self.counts),
+        report: dict[str, Any] = {'bag': str(self.writer.path), 'counts': self.counts,
                                   'gaps': dict(self.gaps)}
         if self._in_callbacks:
             report['per_message_us_in_callbacks'] = round(1e6 * self._busy_s / self._in_callbacks, 2)

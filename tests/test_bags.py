@@ -192,3 +192,42 @@ def test_writer_splits_by_duration_and_both_readers_see_every_file(tmp_path: Pat
             assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
             total += summary.statistics.message_count
     assert total == 50
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', ''])
+def test_fast_mcap_writer_writes_the_bytes_the_mcap_library_writes(compression: str) -> None:
+    """The recorder's MCAP writer against ``mcap.writer.Writer`` as the reference: same calls, same file.
+
+    Two interleaved channels with out-of-order log times, a schema and a channel registered after
+    messages, a flush in the middle and many small chunks: every record (chunks, message indexes,
+    chunk indexes, statistics, summary offsets, CRCs) must come out byte for byte the same.
+    """
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from ppsr_ros.mcap_writer import McapWriter
+
+    def fill(w: Writer | McapWriter) -> bytes:
+        w.start(profile='ros2', library='test')
+        s1 = w.register_schema('a/msg/A', 'ros2msg', b'int32 x')
+        c1 = w.register_channel('/a', 'cdr', s1, {'k': 'v'})
+        c2 = w.register_channel('/b', 'cdr', s1)
+        for i in range(3000):
+            if i == 1200:
+                w.flush()
+            if i == 2000:
+                s2 = w.register_schema('b/msg/B', 'ros2msg', b'string s' * 500)  # larger than a chunk
+                c3 = w.register_channel('/c', 'cdr', s2)
+            channel = c3 if i >= 2000 and i % 7 == 0 else (c1 if i % 3 else c2)
+            w.add_message(channel, 1000 + 7 * i - i % 5, bytes([i % 256]) * (i % 400), 5 + i, sequence=i)
+        w.finish()
+        return stream.getvalue()
+
+    kind = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}[compression]
+    stream = io.BytesIO()
+    reference = fill(Writer(stream, chunk_size=1 << 12, compression=kind))
+    stream = io.BytesIO()
+    ours = fill(McapWriter(stream, chunk_bytes=1 << 12, compression=compression))
+    assert len(reference) > 100_000
+    assert ours == reference

@@ -95,12 +95,15 @@ def test_round_trip_through_two_readers(executor, processes, tmp_path: Path) -> 
     _wait_matched(executor, pubs, proc, processes)
     t0 = time.time_ns()
     sent: dict[str, list] = {t: [] for t in pubs}
+    sent_at: dict[str, list] = {t: [] for t in pubs}  # wall clock just before and after each publish
     for i in range(150):
         for topic, (pub, cls) in pubs.items():
             if topic.endswith('sensor_image') and i >= 20:
                 continue
             msg = _make(cls, i, t0)
+            before = time.time_ns()
             pub.publish(msg)
+            sent_at[topic].append((before, time.time_ns()))
             sent[topic].append(msg)
         executor.spin_once(timeout_sec=0.0)
         time.sleep(0.002)
@@ -125,6 +128,19 @@ def test_round_trip_through_two_readers(executor, processes, tmp_path: Path) -> 
                     assert g.step == s.step and g.episode == s.episode
         # the sensor-data publisher (best effort) was matched and recorded too
         assert len(readers[f'{NS}/sensor_image']) >= 15
+    # publish time = the sender's DDS stamp, taken inside publish(); log time = when the recorder's
+    # DDS reader received it: after the send, and well before the recorder stopped
+    from mcap.reader import make_reader
+
+    times: dict[str, list] = {}
+    for file in (bag / f for f in info.files):
+        with open(file, 'rb') as f:
+            for _, channel, record in make_reader(f).iter_messages(log_time_order=False):
+                times.setdefault(channel.topic, []).append((record.publish_time, record.log_time))
+    for topic in (f'{NS}/camera/image_raw', f'{NS}/ground_truth', f'{NS}/action'):
+        for (published, logged), (before, after) in zip(times[topic], sent_at[topic], strict=True):
+            assert before <= published <= after, topic
+            assert published < logged < after + 1_000_000_000, topic
 
 
 def test_sigkill_then_recover_keeps_all_but_the_last_second(executor, processes, tmp_path: Path) -> None:
