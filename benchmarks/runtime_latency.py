@@ -6,7 +6,9 @@ This process plays the simulator: it answers each ``action`` with the image the 
 renders after that action (``RoomEnv``, stepped here, so the beliefs stay where the model puts them),
 stamped with the action's stamp as room_sim does, and measures the time from publishing that image
 to receiving the next action. The floor, in the same run: a bare echo node (a separate process) that answers an image
-with an ``Action`` at once, same topics and QoS.
+with an ``Action`` at once, same topics and QoS. Both run at once and take turns, one step each
+(who goes first alternates), so that the machine's drifts -- large on a shared 2-core VM -- hit
+both alike.
 """
 
 from __future__ import annotations
@@ -52,74 +54,100 @@ rclpy.try_shutdown()
 '''
 
 
-def measure(ns: str, steps: int, child: list[str], with_reset: bool, log: Path) -> list[float]:
-    import rclpy
-    from ppsr_msgs.msg import Action
-    from ppsr_msgs.srv import Reset
-    from sensor_msgs.msg import Image
+class Subject:
+    """One process under test, driven in its own namespace: its image publisher, its action replies."""
 
-    from ppsr_ros.node_util import time_from_ns
-    from ppsr_ros.qos import RELIABLE, SENSOR
+    def __init__(self, node, ns: str, child: list[str], with_reset: bool, log: Path) -> None:  # noqa: ANN001
+        from ppsr_msgs.msg import Action
+        from ppsr_msgs.srv import Reset
+        from sensor_msgs.msg import Image
+
+        from ppsr_ros.qos import RELIABLE, SENSOR
+        from sim_nodes.room import RoomEnv
+
+        self.pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
+        self.got: list[tuple[float, object]] = []
+        node.create_subscription(Action, f'{ns}/action', lambda m: self.got.append((time.perf_counter(), m)),
+                                 RELIABLE)
+        self.resets = 0
+        self.with_reset = with_reset
+        if with_reset:
+            node.create_service(Reset, f'{ns}/reset', self._on_reset)
+        self.log = log.open('w')
+        self.proc = subprocess.Popen(child, stdout=self.log, stderr=subprocess.DEVNULL)
+        self.env = RoomEnv(1, seed=0)
+        self.data = self.env.observe().tobytes()
+        self.stamp = 0
+        self.latencies: list[float] = []
+
+    def _on_reset(self, req, resp):  # noqa: ANN001, ANN202
+        self.resets += 1
+        resp.success, resp.episode = True, self.resets
+        return resp
+
+    def ready(self) -> bool:
+        return self.pub.get_subscription_count() >= 1 and (self.resets >= 1 or not self.with_reset)
+
+    def step(self, executor) -> bool:  # noqa: ANN001
+        """Publish the pending image, wait for the action; False when none came within 2 s."""
+        from sensor_msgs.msg import Image
+
+        from ppsr_ros.node_util import time_from_ns
+
+        n = len(self.got)
+        msg = Image(height=10, width=10, encoding='rgb8', step=30, data=self.data)
+        msg.header.stamp = time_from_ns(self.stamp)
+        t0 = time.perf_counter()
+        self.pub.publish(msg)
+        limit = time.monotonic() + 2.0
+        while len(self.got) == n and time.monotonic() < limit:
+            executor.spin_once(timeout_sec=0.001)
+        if len(self.got) == n:
+            return False
+        self.latencies.append(self.got[-1][0] - t0)
+        a = self.got[-1][1]
+        self.stamp = a.header.stamp.sec * 10**9 + a.header.stamp.nanosec
+        self.data = self.env.step(np.array([a.index])).tobytes()  # the next image, made before the clock starts
+        return True
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(timeout=20)
+        self.log.close()
+
+
+def measure(steps: int, model: str, workdir: Path) -> tuple[list[float], list[float]]:
+    """Echo and runtime latencies (s), warm-up dropped, measured in turns."""
+    import rclpy
 
     context = rclpy.Context()
     rclpy.init(context=context)
-    node = rclpy.create_node('bench_sim', namespace=ns, context=context)
+    node = rclpy.create_node('bench_sim', context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    pub = node.create_publisher(Image, 'camera/image_raw', SENSOR)
-    got: list[tuple[float, object]] = []
-    node.create_subscription(Action, 'action', lambda m: got.append((time.perf_counter(), m)), RELIABLE)
-    resets = [0]
-
-    def on_reset(req, resp):  # noqa: ANN001, ANN202
-        resets[0] += 1
-        resp.success, resp.episode = True, resets[0]
-        return resp
-
-    if with_reset:
-        node.create_service(Reset, 'reset', on_reset)
-    out = log.open('w')
-    proc = subprocess.Popen(child, stdout=out, stderr=subprocess.DEVNULL)
-    from sim_nodes.room import RoomEnv
-
-    env = RoomEnv(1, seed=0)
-
-    def image(stamp: int, data: bytes) -> Image:
-        msg = Image(height=10, width=10, encoding='rgb8', step=30, data=data)
-        msg.header.stamp = time_from_ns(stamp)
-        return msg
-
-    latencies: list[float] = []
+    subjects: list[Subject] = []
     try:
+        subjects.append(Subject(node, '/bench_echo', [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False,
+                                workdir / 'echo.log'))
+        subjects.append(Subject(node, '/bench_rt', [
+            sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', '__ns:=/bench_rt', '-p',
+            f'model:={model}', '-p', 'episodes:=1', '-p', f'max_steps:={2 * steps + 100}', '-p',
+            'stop_at_goal:=false'], True, workdir / 'runtime.log'))
         deadline = time.monotonic() + 30
-        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        while not all(s.ready() for s in subjects) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        if with_reset:
-            while resets[0] < 1 and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
         time.sleep(0.5)
-        stamp = node.get_clock().now().nanoseconds
-        data = env.observe().tobytes()
-        for _ in range(steps + 20):
-            n = len(got)
-            msg = image(stamp, data)
-            t0 = time.perf_counter()
-            pub.publish(msg)
-            limit = time.monotonic() + 2.0
-            while len(got) == n and time.monotonic() < limit:
-                executor.spin_once(timeout_sec=0.001)
-            if len(got) == n:
+        echo, runtime = subjects
+        runtime.stamp = node.get_clock().now().nanoseconds  # the episode's first image: after the reset
+        for i in range(steps + 20):
+            if not all(s.step(executor) for s in (subjects if i % 2 == 0 else subjects[::-1])):
                 break
-            latencies.append(got[-1][0] - t0)
-            a = got[-1][1]
-            stamp = a.header.stamp.sec * 10**9 + a.header.stamp.nanosec
-            data = env.step(np.array([a.index])).tobytes()  # the next image, made before the clock starts
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
-        out.close()
+        for s in subjects:
+            s.stop()
         rclpy.try_shutdown(context=context)
-    return latencies[20:]  # warm-up dropped
+    return echo.latencies[20:], runtime.latencies[20:]
 
 
 def main() -> None:
@@ -136,12 +164,7 @@ def main() -> None:
         if not model:
             model = str(Path(d) / 'm.npz')
             bench_model(Path(model), quick=args.quick)
-        echo = measure('/bench_echo', steps, [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False,
-                       Path(d) / 'echo.log')
-        runtime = measure('/bench_rt', steps, [sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r',
-                                               '__ns:=/bench_rt', '-p', f'model:={model}', '-p', 'episodes:=1',
-                                               '-p', f'max_steps:={steps + 100}', '-p', 'stop_at_goal:=false'], True,
-                          Path(d) / 'runtime.log')
+        echo, runtime = measure(steps, model, Path(d))
         # the node's own account of where its time goes (printed when it stops)
         report = [line for line in (Path(d) / 'runtime.log').read_text().splitlines()
                   if line.startswith('belief_runtime stopped: ')]

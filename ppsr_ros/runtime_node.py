@@ -39,6 +39,7 @@ from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
 from ppsr_ros.node_util import run_node, stamp_ns
 from ppsr_ros.qos import RELIABLE, SENSOR
+from sim_nodes.room import is_goal
 
 __all__ = ['RuntimeNode', 'main']
 
@@ -100,12 +101,8 @@ class RuntimeNode(Node):
         if self.max_steps < 1 or self.episodes < 0:
             raise PpsrError('max_steps must be >= 1 and episodes >= 0')
         if self.world == 'room':
-            from sim_nodes.room import goal_mask
-
-            self._goal = lambda obs: bool(goal_mask(np.rint(obs * 255).astype(np.uint8).reshape(1, 10, 10, 3))[0])
             self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR)
         else:
-            self._goal = lambda obs: False
             self.create_subscription(TactilePressures, 'tactile/pressures', self._on_pressures, SENSOR)
         self._action_pub = self.create_publisher(Action, 'action', RELIABLE)
         self._belief_pub = self.create_publisher(Belief, 'belief', RELIABLE)
@@ -122,11 +119,12 @@ class RuntimeNode(Node):
         self._step = 0
         self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
         self._reset_sent_ns = 0
-        self._first_obs: np.ndarray | None = None
+        self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
         self._last_action = 0  # the action whose observation the worker filters next
         self._reset_answered = False
         self._reset_at = 0.0
-        self._work: queue.Queue[tuple[int, int, np.ndarray, float] | None] = queue.Queue(maxsize=8)
+        # (episode, step, observation, at goal, when queued)
+        self._work: queue.Queue[tuple[int, int, np.ndarray, bool, float] | None] = queue.Queue(maxsize=8)
         # (hand-off to the worker, filter + look-up, building and publishing the action) in seconds, for the stop report
         self._timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=10000)
         self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
@@ -190,7 +188,7 @@ class RuntimeNode(Node):
     def _begin(self) -> None:
         """The episode's first observation and the reset's answer are both in: act from beta_star."""
         self._state = 'stepping'
-        self._enqueue(0, self._first_obs)  # type: ignore[arg-type]
+        self._enqueue(0, *self._first_obs)  # type: ignore[misc]
 
     def _finish_episode(self) -> None:
         self.done_episodes += 1
@@ -212,8 +210,10 @@ class RuntimeNode(Node):
         if msg.height * msg.width * 3 != self.obs_dim or msg.step != msg.width * 3 or len(msg.data) != self.obs_dim:
             return self._reject('size', f'{msg.width}x{msg.height} (step {msg.step}, {len(msg.data)} bytes), '
                                 f'the model expects {self.obs_dim} values')
-        obs = np.frombuffer(bytes(msg.data), dtype=np.uint8).astype(np.float64) / 255.0
-        self._accept(stamp_ns(msg.header.stamp), obs)
+        image = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+        # the goal test on the uint8 image as it came, on this thread: cheap, and exact
+        self._accept(stamp_ns(msg.header.stamp), image.astype(np.float64) / 255.0,
+                     self.stop_at_goal and is_goal(image))
         return None
 
     def _on_pressures(self, msg: TactilePressures) -> None:
@@ -222,17 +222,17 @@ class RuntimeNode(Node):
             return self._reject('length', f'{obs.size} pressures, the model expects {self.obs_dim}')
         if not np.isfinite(obs).all():
             return self._reject('non_finite', 'NaN or inf in the pressures')
-        self._accept(stamp_ns(msg.header.stamp), obs)
+        self._accept(stamp_ns(msg.header.stamp), obs, False)
         return None
 
-    def _accept(self, stamp: int, obs: np.ndarray) -> None:
+    def _accept(self, stamp: int, obs: np.ndarray, goal: bool) -> None:
         with self._lock:
             if self._state == 'resetting' and self._pending_stamp is None:
                 if stamp < self._reset_sent_ns:
                     return self._reject('stamp', 'older than the reset request')
                 if self._first_obs is not None:
                     return self._reject('duplicate', 'a second first observation')
-                self._first_obs = obs
+                self._first_obs = (obs, goal)
                 if self._reset_answered:
                     self._begin()
                 return None
@@ -241,12 +241,12 @@ class RuntimeNode(Node):
             if stamp != self._pending_stamp:
                 return self._reject('stamp', f'stamp {stamp} is not the pending action\'s {self._pending_stamp}')
             self._pending_stamp = None  # a repeat of this stamp is now rejected as unsolicited
-            self._enqueue(self._step, obs)
+            self._enqueue(self._step, obs, goal)
         return None
 
-    def _enqueue(self, step: int, obs: np.ndarray) -> None:
+    def _enqueue(self, step: int, obs: np.ndarray, goal: bool) -> None:
         try:
-            self._work.put_nowait((self._episode, step, obs, time.perf_counter()))
+            self._work.put_nowait((self._episode, step, obs, goal, time.perf_counter()))
         except queue.Full:
             self._reject('queue_full', 'the worker is behind')
 
@@ -256,10 +256,9 @@ class RuntimeNode(Node):
             item = self._work.get()
             if item is None:
                 return
-            episode, step, obs, queued = item
-            self._decide(episode, step, obs, queued)
+            self._decide(*item)
 
-    def _decide(self, episode: int, step: int, obs: np.ndarray, queued: float) -> None:
+    def _decide(self, episode: int, step: int, obs: np.ndarray, goal: bool, queued: float) -> None:
         started = time.perf_counter()
         ok = True
         if step == 0:
@@ -273,7 +272,7 @@ class RuntimeNode(Node):
         with self._lock:
             if episode != self._episode or self._state != 'stepping':
                 return
-            if (self.stop_at_goal and self._goal(obs)) or step >= self.max_steps:
+            if goal or step >= self.max_steps:
                 self._finish_episode()
                 return
             action, value = self.policy.act(self.filter.belief[None, :])

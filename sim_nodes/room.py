@@ -54,6 +54,7 @@ __all__ = [
     'RoomEnv',
     'RoomWorld',
     'goal_mask',
+    'is_goal',
     'mean_colour',
     'rewards',
     'wrap_angle',
@@ -137,6 +138,17 @@ def goal_mask(images: NDArray[np.uint8]) -> NDArray[np.bool_]:
         images: ``(..., 10, 10, 3)`` uint8 images.
     """
     return _near(mean_colour(images), COLOURS['blue'])
+
+
+def is_goal(image: NDArray[np.uint8]) -> bool:
+    """``goal_mask`` of one ``(10, 10, 3)`` (or flat) uint8 image, with the same exact result.
+
+    The runtime checks every live image; this skips the batch machinery (~3 us against ~15 us).
+    The channel sums are exact integers here too, divided once by the same number.
+    """
+    flat = np.asarray(image).reshape(-1, 3)
+    mean = flat.sum(axis=0, dtype=np.int64) / (flat.shape[0] * 255.0)
+    return bool(_near(mean, COLOURS['blue']))
 
 
 def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bool_]

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_nodes.room import MARGIN, ROOM_SIZE, RoomEnv, RoomWorld, goal_mask, mean_colour
+from sim_nodes.room import COLOURS, MARGIN, ROOM_SIZE, RoomEnv, RoomWorld, goal_mask, is_goal, mean_colour
 
 RGB = {
     'red': (255, 0, 0), 'green': (0, 255, 0), 'blue': (0, 0, 255),
@@ -148,8 +148,17 @@ def test_goal_is_facing_blue_wall_up_close() -> None:
     assert not goal_mask(world.render(_pose(22.5, 30.0, np.pi / 2)))[0]   # too far
     assert not goal_mask(world.render(_pose(22.5, 41.0, 0.0)))[0]         # not facing it
     poses = world.sample_poses(np.random.default_rng(0), 20000)
-    share = goal_mask(world.render(poses)).mean()
+    images = world.render(poses)
+    share = goal_mask(images).mean()
     assert 0.005 < share < 0.06, share
+    # the one-image check of the runtime agrees image by image, goals and near misses alike
+    assert [is_goal(im) for im in images] == goal_mask(images).tolist()
+    rng = np.random.default_rng(1)
+    near_blue = np.clip(np.array(COLOURS['blue']) * 255 + rng.integers(-60, 61, (3000, 1, 1, 3)), 0, 255)
+    noisy = np.clip(near_blue + rng.integers(-40, 41, (3000, 10, 10, 3)), 0, 255).astype(np.uint8)
+    hits = goal_mask(noisy)
+    assert 0.1 < hits.mean() < 0.9
+    assert [is_goal(im.reshape(-1)) for im in noisy] == hits.tolist()
 
 
 def test_seeded_envs_repeat_and_bad_input_is_refused() -> None:
