@@ -1,7 +1,8 @@
 """``recorder``: write the configured topics, as raw CDR bytes, into a rosbag2/MCAP bag.
 
 The hot path takes the serialised message and appends it to the MCAP chunk: nothing is
-deserialised. Topics are subscribed once a publisher appears, with the QoS that matches what the
+deserialised. A message's log time is when this node's DDS reader received it, its publish time the
+sender's DDS stamp (the clock is read only where the middleware gives neither). Topics are subscribed once a publisher appears, with the QoS that matches what the
 publishers offer (best effort for sensor-data publishers, reliable when every publisher is). A
 timer flushes the chunk in progress every ``flush_period`` seconds, so a SIGKILL loses at most that
 much (``ppsr recover`` rebuilds the index and ``metadata.yaml``). On SIGINT/SIGTERM the bag is
