@@ -2,8 +2,9 @@
 
 The hot path takes the serialised message and appends it to the MCAP chunk: nothing is
 deserialised. A message's log time is when this node's DDS reader received it, its publish time the
-sender's DDS stamp (the clock is read only where the middleware gives neither). Topics are subscribed once a publisher appears, with the QoS that matches what the
-publishers offer (best effort for sensor-data publishers, reliable when every publisher is). A
+sender's DDS stamp (the clock is read only where the middleware gives neither). Topics are
+subscribed once a publisher appears, with the QoS that matches what the publishers offer (best
+effort for sensor-data publishers, reliable when every publisher is). A
 timer flushes the chunk in progress every ``flush_period`` seconds, so a SIGKILL loses at most that
 much (``ppsr recover`` rebuilds the index and ``metadata.yaml``). On SIGINT/SIGTERM the bag is
 closed and per-topic counts, with any publication-sequence gaps seen, are logged.
