@@ -45,16 +45,21 @@ def image_bytes() -> bytes:
     return serialize_message(msg)
 
 
+def publisher_qos():  # noqa: ANN201 -- rclpy QoSProfile
+    """The publisher's QoS: reliable, keep last 1000."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
 def publisher(rate: float, seconds: float) -> None:
     """Child process: publish ``rate * seconds`` images, paced, after the recorder matched."""
     import rclpy
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
 
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    pub = node.create_publisher(Image, f'{NS}/camera/image_raw', qos)
+    pub = node.create_publisher(Image, f'{NS}/camera/image_raw', publisher_qos())
     deadline = time.monotonic() + 30
     while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -74,21 +79,28 @@ def publisher(rate: float, seconds: float) -> None:
     rclpy.try_shutdown()
 
 
+def bare_writer(stream):  # noqa: ANN001, ANN201 -- (mcap.writer.Writer, channel id)
+    """``mcap.writer.Writer`` with the recorder's settings (1 MiB zstd chunks) and the image channel."""
+    from mcap.writer import CompressionType, Writer
+
+    w = Writer(stream, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+    w.start(profile='ros2', library='bench')
+    schema = w.register_schema('sensor_msgs/msg/Image', 'ros2msg', b'')
+    return w, w.register_channel(f'{NS}/camera/image_raw', 'cdr', schema)
+
+
 def bare_recorder(out: str) -> None:
     """Child process: the bare writer over DDS; prints how many messages it wrote on SIGINT."""
     import rclpy
-    from mcap.writer import CompressionType, Writer
     from rclpy.executors import ExternalShutdownException
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
+
+    from ppsr_ros.qos import compatible_subscription_qos
 
     rclpy.init()
     node = rclpy.create_node('bench_bare_recorder')
     f = open(out, 'wb')  # noqa: SIM115 (closed below)
-    w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-    w.start(profile='ros2', library='bench')
-    schema = w.register_schema('sensor_msgs/msg/Image', 'ros2msg', b'')
-    cid = w.register_channel(f'{NS}/camera/image_raw', 'cdr', schema)
+    w, cid = bare_writer(f)
     written = 0
 
     def on_message(data: bytes, info: dict) -> None:
@@ -100,7 +112,7 @@ def bare_recorder(out: str) -> None:
                 w.add_message(cid, taken[1]['received_timestamp'], taken[0], taken[1]['source_timestamp'], written)
                 written += 1
 
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    qos = compatible_subscription_qos([publisher_qos()])  # what the recorder subscribes with
     sub = node.create_subscription(Image, f'{NS}/camera/image_raw', on_message, qos, raw=True)
     try:
         rclpy.spin(node)
@@ -113,15 +125,10 @@ def bare_recorder(out: str) -> None:
 
 
 def bare_writer_rate(n: int) -> float:
-    from mcap.writer import CompressionType, Writer
-
     data = image_bytes()
     with tempfile.TemporaryDirectory() as d:
         with open(Path(d) / 'bare.mcap', 'wb') as f:
-            w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-            w.start(profile='ros2', library='bench')
-            sid = w.register_schema('sensor_msgs/msg/Image', 'ros2msg', b'')
-            cid = w.register_channel(f'{NS}/camera/image_raw', 'cdr', sid)
+            w, cid = bare_writer(f)
             t0 = time.perf_counter()
             for i in range(n):
                 now = time.time_ns()
