@@ -48,7 +48,10 @@ def bench_model(path: Path, *, quick: bool) -> Path:
     import sys
 
     root = Path(__file__).resolve().parent.parent
-    size = ['--basis', '300', '--obs-centres', '100'] if quick else []
+    size = (['--basis', '300', '--obs-centres', '100', '--plan-traces', '2000', '--select-episodes', '100'] if quick
+            else ['--plan-traces', '20000', '--select-episodes', '300'])
+    # the best protocol at its budget (about 10^5 belief-point transitions), with the window state
     subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(root / 'bags' / 'room_paper'), '--method',
-                    'ppsr', '--out', str(path), '--quiet', *size], check=True, capture_output=True)
+                    'ppsr', '--out', str(path), '--quiet', '--protocol', 'best', '--state', 'window', '--rewards',
+                    'scaled', '--neighbours', '10', '--gamma', '0.9', *size], check=True, capture_output=True)
     return path

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ['Index', 'filter_one', 'filter_rows', 'leaves', 'logits', 'neighbours', 'q_values']
+__all__ = ['Index', 'filter_one', 'filter_rows', 'leaves', 'logits', 'matvec_rows', 'neighbours', 'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -32,8 +32,8 @@ LEAF = 32  # points per leaf of the look-up's index
 
 # -- filter (Eq. 15) -----------------------------------------------------------------------------
 @nb.njit(**_JIT)
-def _logits_rows(obs, ct, c2, out, lo, hi):  # noqa: ANN001, ANN202
-    """``out[r] = obs[r] @ ct - c2``, less its maximum, for rows ``lo..hi-1``; each sum in column order.
+def _logits_rows(obs, ct, c2, out, tops, lo, hi):  # noqa: ANN001, ANN202
+    """``out[r] = obs[r] @ ct - c2``, less its maximum ``tops[r]``, for rows ``lo..hi-1``; each sum in column order.
 
     The order of the additions within a row does not depend on how many rows are computed
     together, so one row alone (the live step) and a block of rows (the evaluation) agree bit for
@@ -69,26 +69,63 @@ def _logits_rows(obs, ct, c2, out, lo, hi):  # noqa: ANN001, ANN202
             top = max(top, out[r, j])
         for j in range(n_out):
             out[r, j] -= top
+        tops[r] = top
 
 
 @nb.njit(parallel=True, **_JIT)
-def _logits_parallel(obs, ct, c2, out, block):  # noqa: ANN001, ANN202
+def _logits_parallel(obs, ct, c2, out, tops, block):  # noqa: ANN001, ANN202
     n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
-        _logits_rows(obs, ct, c2, out, b * block, min(n, (b + 1) * block))
+        _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block))
 
 
-def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
+def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False
+           ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """``obs @ ct - c2`` for ``(N, D)`` observations, less each row's maximum, in a fixed order.
 
-    See :func:`_logits_rows`.
+    With ``with_max``, also each row's maximum (what was subtracted). See :func:`_logits_rows`.
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     out = np.empty((len(obs), ct.shape[1]))
+    tops = np.empty(len(obs))
     if len(obs) > 8:
-        _logits_parallel(obs, ct, c2, out, 8)
+        _logits_parallel(obs, ct, c2, out, tops, 8)
     else:
-        _logits_rows(obs, ct, c2, out, 0, len(obs))
+        _logits_rows(obs, ct, c2, out, tops, 0, len(obs))
+    return (out, tops) if with_max else out
+
+
+@nb.njit(**_JIT)
+def _matvec_rows(x, mt, out, lo, hi):  # noqa: ANN001, ANN202
+    """``out[r] = x[r] @ mt`` for rows ``lo..hi-1``, each sum in row order of ``mt`` (batch-independent)."""
+    n_in, n_out = mt.shape
+    for r in range(lo, hi):
+        o = out[r]
+        for j in range(n_out):
+            o[j] = 0.0
+        for p in range(n_in):
+            v = x[r, p]
+            row = mt[p]
+            for j in range(n_out):
+                o[j] += v * row[j]
+
+
+@nb.njit(parallel=True, **_JIT)
+def _matvec_parallel(x, mt, out, block):  # noqa: ANN001, ANN202
+    n = x.shape[0]
+    for b in nb.prange((n + block - 1) // block):
+        _matvec_rows(x, mt, out, b * block, min(n, (b + 1) * block))
+
+
+def matvec_rows(x: np.ndarray, mt: np.ndarray) -> np.ndarray:
+    """``x @ mt`` whose every row is computed alone, in a fixed order: one row equals a batch row bit for bit."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    mt = np.ascontiguousarray(mt, dtype=np.float64)
+    out = np.empty((len(x), mt.shape[1]))
+    if len(x) > 8:
+        _matvec_parallel(x, mt, out, 8)
+    else:
+        _matvec_rows(x, mt, out, 0, len(x))
     return out
 
 

@@ -156,13 +156,6 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 # -- train ----------------------------------------------------------------------------------------
-#: sizes of the paper (sections V-B, V-E) per world
-PRESETS = {
-    'room': {'n_basis': 2000, 'n_obs_centres': 500, 'label_metric': 'room'},
-    'pen': {'n_basis': 342, 'n_obs_centres': 12, 'label_metric': 'pen'},
-}
-
-
 def _detect_world(paths: list[Path]) -> str:
     from ppsr_ros.bagio import bag_info
     from ppsr_ros.traces import WORLD_TOPICS
@@ -188,13 +181,11 @@ def _file_digest(path: Path) -> str:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    """Learn a spectral TPSR or a P-PSR from bags and write the model file."""
-    import numpy as np
-
+    """Learn a spectral TPSR or a P-PSR from bags, plan its policy and write the model file."""
     from ppsr_ros.bagio import bag_info
-    from ppsr_ros.learning import PriorPSR, SpectralPSR
-    from ppsr_ros.model import PsrModel
+    from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import subsample, train_model
 
     started = time.monotonic()
     out = Path(args.out if args.out.endswith('.npz') else args.out + '.npz')
@@ -203,72 +194,57 @@ def cmd_train(args: argparse.Namespace) -> int:
     paths = [Path(b) for b in args.bags]
     world = args.world or _detect_world(paths)
     layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
-    preset = PRESETS[world]
     k = args.k
-    episodes, report = load_episodes(paths, world, min_steps=2 * k + 1)
-    traces = make_traces(episodes, 2 * k + 1)
-    if args.traces and args.traces < len(traces):
-        idx = np.sort(np.random.default_rng(args.seed).choice(len(traces), size=args.traces, replace=False))
-        traces = type(traces)(*(getattr(traces, f)[idx] for f in
-                                ('actions', 'observations', 'states', 'collided', 'episode', 'start')))
-    sizes = {'n_basis': args.basis or preset['n_basis'], 'n_obs_centres': args.obs_centres or preset['n_obs_centres']}
-    common = dict(dim=args.dim, k=k, random_state=args.seed, **sizes)
-    if args.method == 'spectral':
-        est: SpectralPSR = SpectralPSR(**common)
-    else:
-        est = PriorPSR(**common, m=args.m, max_iter=args.iters, label_metric=preset['label_metric'],
-                       weights=tuple(args.weights))
+    episodes, loaded = load_episodes(paths, world, min_steps=2 * k + 1)
+    traces = subsample(make_traces(episodes, 2 * k + 1), args.traces, args.seed)
+    best = BestSettings(select_episodes=args.select_episodes)
+    for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
+                         ('gammas', args.gamma)):
+        if value:
+            setattr(best, field, (value,))
     stage_started = time.monotonic()
 
     def progress(stage: str, fraction: float) -> None:
         if not args.quiet:
             _progress(int(round(100 * min(fraction, 1.0))), 100, stage_started, f'train {stage:10s}')
 
+    def report(line: str) -> None:
+        if not args.quiet:
+            print(f'\n  {line}', file=sys.stderr, flush=True)
+
     try:
-        est.fit(traces, progress=progress)
+        model = train_model(
+            traces, world=world, method=args.method, dim=args.dim, seed=args.seed,
+            layout=layouts.pop() if len(layouts) == 1 else None, k=k, n_basis=args.basis or None,
+            n_obs_centres=args.obs_centres or None, m=args.m, iters=args.iters, weights=args.weights,
+            protocol=None if args.no_plan else args.protocol, plan_traces=args.plan_traces,
+            plan_steps=args.plan_steps, best=best, neighbours=args.neighbours or 10, gamma=args.gamma or 0.95,
+            sources=[{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths],
+            training={'episodes': len(episodes), 'steps': loaded.steps, 'dropped': loaded.problems[:20]},
+            progress=progress, report=report)
     except ValueError as exc:
         raise PpsrError(f'cannot learn from {", ".join(map(str, paths))}: {exc}') from exc
     if not args.quiet:
         sys.stderr.write('\n')
-    training = {'episodes': len(episodes), 'traces': len(traces), 'steps': report.steps,
-                'dropped': report.problems[:20], 'timings_s': est.timings_,
-                'seconds': time.monotonic() - started}
-    if isinstance(est, PriorPSR):
-        training.update(losses_before=est.losses_before_, losses_after=est.losses_after_, optimizer=est.optimizer_)
-    sources = [{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths]
-    model = PsrModel.from_estimator(est, world=world, sources=sources, training=training,
-                                    layout=layouts.pop() if len(layouts) == 1 else None)
-    if not args.no_plan:
-        from ppsr_ros.evaluation import belief_experience, plan, reward_fn
-
-        layout = model.meta.get('layout') or 'paper'
-        n_plan = min(args.plan_traces, len(traces))
-        pick = np.sort(np.random.default_rng(args.seed + 1).choice(len(traces), size=n_plan, replace=False))
-        sample = type(traces)(*(getattr(traces, f)[pick] for f in
-                                ('actions', 'observations', 'states', 'collided', 'episode', 'start')))
-        filt = model.make_filter()
-        experience = belief_experience(filt, sample, steps=args.plan_steps, rewards=reward_fn(world, layout))
-        policy = plan(experience, world, neighbours=args.neighbours, gamma=args.gamma)
-        model.attach_policy(experience, policy, plan_traces=n_plan, plan_steps=args.plan_steps,
-                            filter_resets=filt.resets)
     written = model.save(out, overwrite=args.force)
-    bw = model.meta['bandwidths']
+    bw, a, t = model.meta['bandwidths'], model.arrays, model.meta['training']
     print(f'trained {args.method} (d = {args.dim}) on {len(traces)} traces of {2 * k + 1} steps '
           f'from {len(episodes)} episodes of {len(paths)} bag(s), world {world}')
-    print(f'  features: {sizes["n_basis"]} basis functions, {sizes["n_obs_centres"]} observation centres; '
+    print(f'  features: {len(a["test_centres"])} basis functions, {len(a["obs_centres"])} observation centres; '
           f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}')
-    if isinstance(est, PriorPSR):
-        for key in est.losses_before_:
-            print(f'  {key:20s} {est.losses_before_[key]:10.4g} -> {est.losses_after_[key]:10.4g}')
-        print(f'  optimiser: {est.optimizer_["iterations"]} iterations, {est.optimizer_["message"]}')
-    print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in est.timings_.items())
+    if 'losses_after' in t:
+        for key in t['losses_before']:
+            print(f'  {key:20s} {t["losses_before"][key]:10.4g} -> {t["losses_after"][key]:10.4g}')
+        print(f'  optimiser: {t["optimizer"]["iterations"]} iterations, {t["optimizer"]["message"]}')
+    print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in t['timings_s'].items())
           + f'; total {time.monotonic() - started:.1f} s')
     if model.has_policy:
         p = model.meta['policy']
         state = 'converged' if p['converged'] else 'NOT converged'
-        print(f'  policy: {len(model.arrays["plan_actions"])} belief-point transitions ({p["plan_traces"]} traces x '
-              f'{p["plan_steps"]} steps), value iteration {state} after {p["iterations"]} sweeps '
-              f'(residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
+        print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
+              f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
+              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}; value iteration {state} after '
+              f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
     print(f'wrote {written} (model id {model.model_id})')
     return 0
 
@@ -284,11 +260,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     models = [(Path(p).stem, load_model(p)) for p in args.models]
 
     def show(row: dict[str, object]) -> None:
-        print(f'{row["name"]:32s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
-              f'success {row["success_rate"]:6.1%}  reward {row["mean_reward"]:9.1f}', flush=True)
+        extra = (f'  (lower bound {row["lower_bound_mean_steps"]:.1f}, on the first {row["starts"]} starts)'
+                 if row['method'] == 'optimal' else '')
+        print(f'{row["name"]:44s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
+              f'success {row["success_rate"]:6.1%}  x optimum {row["ratio_to_optimal"]:5.2f}  '
+              f'reward {row["mean_reward"]:9.1f}{extra}', flush=True)
 
+    if args.episodes < 1 or args.max_steps < 1 or args.optimum_starts < 1:
+        raise PpsrError('--episodes, --max-steps and --optimum-starts must be >= 1')
     result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
-                            layout=args.layout, subsets=args.subsets, report=show)
+                            layout=args.layout, subsets=args.subsets, optimum_starts=args.optimum_starts,
+                            report=show)
     result['models'] = list(args.models)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -343,6 +325,11 @@ def _model_info(path: Path) -> int:
     if 'losses_after' in t:
         losses = ', '.join(f'{k} {t["losses_before"][k]:.4g} -> {v:.4g}' for k, v in t['losses_after'].items())
         print(f'priors:    {losses}')
+    if model.has_policy:
+        p = m['policy']
+        print(f'policy:    {p.get("protocol", "paper")} protocol, state {p.get("state", "recursive")}, rewards '
+              f'{p.get("rewards", "paper")}, k {p["neighbours"]}, gamma {p["gamma"]}, '
+              f'{len(a["plan_actions"])} belief-point transitions')
     print(f'created:   {m["created"]}, training took {t["seconds"]:.1f} s')
     return 0
 
@@ -393,10 +380,23 @@ def build_parser() -> argparse.ArgumentParser:
                        metavar=('TC', 'LC1', 'LC2'), help='P-PSR: prior weights (default 1 1 1)')
     train.add_argument('--seed', type=int, default=0)
     train.add_argument('--no-plan', action='store_true', help='learn only; no policy in the model')
-    train.add_argument('--plan-traces', type=int, default=5000, help='traces filtered for belief points (5000)')
-    train.add_argument('--plan-steps', type=int, default=3, help='steps each is filtered for (3)')
-    train.add_argument('--neighbours', type=int, default=10, help='k of the nearest-neighbour look-up (10)')
-    train.add_argument('--gamma', type=float, default=0.95, help='discount of the value iteration (0.95)')
+    train.add_argument('--protocol', choices=['paper', 'best'], default='best',
+                       help="planning protocol: 'paper' (5000 training traces x 3 steps, recursive filter, the paper's "
+                            "rewards, k 10, gamma 0.95) or 'best' (simulated walks from uniform starts, state kind, "
+                            "rewards, k and gamma chosen on selection starts) (default best)")
+    train.add_argument('--plan-traces', type=int, default=None,
+                       help='traces for belief points (default 5000 paper, 20000 best)')
+    train.add_argument('--plan-steps', type=int, default=None, help='steps of each (default 3 paper, 5 best)')
+    train.add_argument('--state', choices=['recursive', 'window-filter', 'window'], default=None,
+                       help='best: fix the state kind instead of choosing it')
+    train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
+                       help='best: fix the reward scheme instead of choosing it')
+    train.add_argument('--neighbours', type=int, default=None,
+                       help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10)')
+    train.add_argument('--gamma', type=float, default=None,
+                       help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
+    train.add_argument('--select-episodes', type=int, default=1000,
+                       help='best: selection starts each candidate is run on (default 1000)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
     train.set_defaults(func=cmd_train)
@@ -409,6 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument('--layout', choices=['paper', 'swapped'], default=None, help="default: the models' layout")
     ev.add_argument('--subsets', action='store_true',
                     help='also every subset of the belief dimensions, chosen on other episodes')
+    ev.add_argument('--optimum-starts', type=int, default=500,
+                    help='starts the optimum is searched for (the first ones; default 500)')
     ev.add_argument('--json', default='', help='write the result table here')
     ev.add_argument('--figures', default='', help='write PNG figures into this folder')
     ev.set_defaults(func=cmd_evaluate)

@@ -5,9 +5,10 @@
 Stages (each shows its progress and time):
 
 1. record room episodes with the real nodes over DDS (``ppsr record``: room_sim + explorer + recorder);
-2. train a spectral and a P-PSR model from that bag (``ppsr train``, policy included);
-3. evaluate both in the vectorised closed loop beside the random agent and the true-pose oracle;
-4. run ``room_sim`` + ``belief_runtime`` live for a few episodes from fixed start poses;
+2. train a spectral and a P-PSR model from that bag (``ppsr_ros.training``, the pipeline of ``ppsr train``),
+   each planned under the paper protocol and under ours (``ppsr_ros.protocols``);
+3. evaluate them in the vectorised closed loop beside the optimum, the random agent and the true-pose oracle;
+4. run ``room_sim`` + ``belief_runtime`` live for a few episodes from fixed start poses (our protocol's models);
 5. write ``<out>/README.md`` (the table of DESIGN section 9, the live episodes) and PNG figures.
 
 Ctrl-C stops every process it started; a bag interrupted mid-recording stays ``*.partial`` and a
@@ -36,13 +37,16 @@ __all__ = ['PRESETS', 'main']
 PRESETS: dict[str, dict[str, Any]] = {
     # scaled to finish in a few minutes on 2 cores
     'default': {'episodes': 300, 'steps': 20, 'basis': 1000, 'centres': 200, 'traces': 5000, 'iters': 300,
-                'eval_episodes': 2000, 'max_steps': 100, 'live_episodes': 3},
+                'eval_episodes': 2000, 'max_steps': 100, 'live_episodes': 3, 'plan_traces': 10000,
+                'select_episodes': 300, 'optimum_starts': 200},
     # the paper's sizes (5000 traces x 7 steps, 2000 basis, 500 centres, 10,000 evaluation episodes)
     'paper': {'episodes': 1000, 'steps': 25, 'basis': 2000, 'centres': 500, 'traces': 5000, 'iters': 300,
-              'eval_episodes': 10000, 'max_steps': 100, 'live_episodes': 5},
+              'eval_episodes': 10000, 'max_steps': 100, 'live_episodes': 5, 'plan_traces': 20000,
+              'select_episodes': 1000, 'optimum_starts': 500},
     # seconds: what the test suite runs
     'tiny': {'episodes': 40, 'steps': 12, 'basis': 200, 'centres': 40, 'traces': 400, 'iters': 30,
-             'eval_episodes': 100, 'max_steps': 25, 'live_episodes': 2},
+             'eval_episodes': 100, 'max_steps': 25, 'live_episodes': 2, 'plan_traces': 300,
+             'select_episodes': 30, 'optimum_starts': 20},
 }
 LIVE_STARTS = np.array([[22.5, 36.0, 1.3], [12.0, 40.0, 0.3], [35.0, 38.0, 2.6], [40.0, 10.0, 1.6],
                         [6.0, 30.0, 0.8]])
@@ -132,12 +136,15 @@ def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any],
     lines = [f'# ppsr_ros demo report (preset `{preset}`)', '',
              f'Recorded {cfg["episodes"]} room episodes x {cfg["steps"]} random actions with the real nodes, trained a '
              f'spectral TPSR and a P-PSR (d = 5, {cfg["basis"]} basis functions, {cfg["centres"]} observation '
-             f'centres, at most {cfg["traces"]} traces of 7 steps), planned by value iteration on belief points and '
-             f'evaluated on {result["episodes"]} random starts (cap {result["max_steps"]} steps).', '',
-             '| agent | mean steps | median steps | success | mean reward |', '| --- | --- | --- | --- | --- |']
+             f'centres, at most {cfg["traces"]} traces of 7 steps), planned each under the paper protocol and ours '
+             f'(`best`: {cfg["plan_traces"]} simulated walks for the belief points, settings chosen on '
+             f'{cfg["select_episodes"]} selection starts) and evaluated on {result["episodes"]} random starts (cap '
+             f'{result["max_steps"]} steps; the optimum on the first {result["optimum_starts"]}).', '',
+             '| agent | mean steps | median steps | success | x optimum | mean reward |',
+             '| --- | --- | --- | --- | --- | --- |']
     for a in result['agents']:
         lines.append(f'| {a["name"]} | {a["mean_steps"]:.1f} | {a["median_steps"]:.1f} | '
-                     f'{100 * a["success_rate"]:.1f} % | {a["mean_reward"]:.1f} |')
+                     f'{100 * a["success_rate"]:.1f} % | {a["ratio_to_optimal"]:.2f} | {a["mean_reward"]:.1f} |')
     lines += ['', '## Live: room_sim + belief_runtime over DDS', '']
     for method, eps in live.items():
         for e in eps:
@@ -178,34 +185,47 @@ def main(argv: list[str] | None = None) -> int:
                          '--seed', str(args.seed), '--out', str(bag)])
         timings['record'] = s.seconds
         models = {}
-        with _stage('2/5 train spectral and P-PSR (with their policies)') as s:
+        with _stage('2/5 train spectral and P-PSR, each planned under the paper protocol and ours') as s:
+            import copy
+
+            from ppsr_ros.model import load_model
+            from ppsr_ros.protocols import BestSettings
+            from ppsr_ros.traces import load_episodes, make_traces
+            from ppsr_ros.training import plan_model, subsample, train_model
+
+            episodes, _ = load_episodes([bag], 'room')
+            traces = subsample(make_traces(episodes, 7), cfg['traces'], args.seed)
             for method in ('spectral', 'ppsr'):
-                models[method] = work / f'{method}.npz'
-                _run(ppsr + ['train', str(bag), '--method', method, '--dim', '5', '--out', str(models[method]),
-                             '--basis', str(cfg['basis']), '--obs-centres', str(cfg['centres']),
-                             '--traces', str(cfg['traces']), '--iters', str(cfg['iters']), '--seed', str(args.seed)])
+                learned = train_model(traces, world='room', method=method, dim=5, seed=args.seed, layout='paper',
+                                      n_basis=cfg['basis'], n_obs_centres=cfg['centres'], iters=cfg['iters'],
+                                      protocol=None, sources=[{'bag': str(bag)}])
+                for proto in ('paper', 'best'):
+                    best = BestSettings(traces=cfg['plan_traces'], select_episodes=cfg['select_episodes'])
+                    model = plan_model(copy.deepcopy(learned), traces, protocol=proto, seed=args.seed, best=best)
+                    key = f'{method}_{proto}'
+                    models[key] = model.save(work / f'{key}.npz')
+                    p = model.meta['policy']
+                    print(f'  {key}: state {p["state"]}, rewards {p["rewards"]}, k {p["neighbours"]}, '
+                          f'gamma {p["gamma"]}', flush=True)
         timings['train'] = s.seconds
-        with _stage('3/5 evaluate: random, oracle, spectral, P-PSR') as s:
+        with _stage('3/5 evaluate: optimum, random, oracle, spectral, P-PSR') as s:
             from ppsr_ros.evaluation import run_evaluation
             from ppsr_ros.figures import bars, embedding
-            from ppsr_ros.model import load_model
 
             loaded = [(m, load_model(p)) for m, p in models.items()]
             result = run_evaluation(loaded, episodes=cfg['eval_episodes'], seed=args.seed + 100,
-                                    max_steps=cfg['max_steps'],
-                                    report=lambda r: print(f'  {r["name"]:28s} mean steps {r["mean_steps"]:6.1f}  '
-                                                           f'success {r["success_rate"]:6.1%}', flush=True))
+                                    max_steps=cfg['max_steps'], optimum_starts=cfg['optimum_starts'],
+                                    report=lambda r: print(f'  {r["name"]:44s} mean steps {r["mean_steps"]:6.1f}  '
+                                                           f'success {r["success_rate"]:6.1%}  x optimum '
+                                                           f'{r["ratio_to_optimal"]:5.2f}', flush=True))
             (out / 'evaluation.json').write_text(json.dumps(result, indent=2) + '\n')
             figures = [bars(result, out)]
-            from ppsr_ros.traces import load_episodes, make_traces
-
-            episodes, _ = load_episodes([bag], 'room')
-            traces = make_traces(episodes, 7)
-            figures += [embedding(m, traces, out / f'embedding_{name}.png', title=name) for name, m in loaded]
+            figures += [embedding(m, traces, out / f'embedding_{name}.png', title=name) for name, m in loaded
+                        if name.endswith('_best')]
         timings['evaluate'] = s.seconds
         live: dict[str, list] = {}
-        with _stage('4/5 live: room_sim + belief_runtime') as s:
-            for method, path in models.items():
+        with _stage('4/5 live: room_sim + belief_runtime (the best-protocol models)') as s:
+            for method, path in ((k, v) for k, v in models.items() if k.endswith('_best')):
                 log_dir = work / f'live_{method}'
                 log_dir.mkdir()
                 print(f'  {method}:', flush=True)

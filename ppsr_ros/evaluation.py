@@ -19,106 +19,103 @@ from numpy.typing import NDArray
 
 from ppsr_ros.learning import BeliefFilter, label_vectors
 from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.states import StateTracker
 from ppsr_ros.traces import Traces
-from sim_nodes import pen as pen_world
-from sim_nodes import room as room_world
+from ppsr_ros.worlds import get_world
 
-__all__ = ['EpisodeStats', 'belief_experience', 'evaluate_agent', 'make_env', 'oracle_experience', 'plan',
-           'reward_fn', 'run_evaluation', 'simulate_traces', 'NOOP']
+__all__ = ['EpisodeStats', 'belief_experience', 'evaluate_agent', 'make_env', 'optimal_row', 'oracle_experience',
+           'plan', 'reward_fn', 'run_evaluation', 'simulate_traces', 'simulated_experience', 'tracked_experience']
 
 FloatArray = NDArray[np.float64]
-#: the room's no-op (no translation, no turn), excluded from greedy policies (FINDINGS item 4)
-NOOP = 1
 
 
-def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None
-             ) -> room_world.RoomEnv | pen_world.PenEnv:
+def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None):  # noqa: ANN201
     """The vectorised environment of a world (sensor noise: the world's default when ``None``)."""
-    extra = {} if noise is None else {'noise': noise}
-    if world == 'room':
-        return room_world.RoomEnv(n, layout=layout, seed=seed, **extra)
-    return pen_world.PenEnv(n, seed=seed, **extra)
+    return get_world(world).make_env(n, layout=layout, seed=seed, noise=noise)
 
 
 def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', seed: int = 0) -> Traces:
-    """``n`` independent traces of ``length`` uniform random actions from random starts (paper V-B)."""
-    env = make_env(world, n, layout=layout, seed=seed)
+    """``n`` independent traces of ``length`` uniform random actions from uniform random starts (paper V-B)."""
+    w = get_world(world)
+    env = w.make_env(n, layout=layout, seed=seed)
     rng = np.random.default_rng(seed + 7)
-    scale = 255.0 if world == 'room' else 1.0
-    obs = [env.observe().reshape(n, -1) / scale]
+    obs = [env.observe().reshape(n, -1) / w.obs_scale]
     states = [env.poses.copy()]
     collided = [env.collided.copy()]
-    actions = rng.integers(0, 6, size=(n, length))
+    actions = rng.integers(0, w.n_actions, size=(n, length))
     for t in range(length):
-        obs.append(env.step(actions[:, t]).reshape(n, -1) / scale)
+        obs.append(env.step(actions[:, t]).reshape(n, -1) / w.obs_scale)
         states.append(env.poses.copy())
         collided.append(env.collided.copy())
     return Traces(actions, np.stack(obs, 1), np.stack(states, 1), np.stack(collided, 1), np.arange(n),
                   np.zeros(n, np.int64))
 
 
-def reward_fn(world: str, layout: str = 'paper'):  # noqa: ANN201
-    """``f(observations, states, collided, raw=None) -> (rewards, goal)`` for a world's task.
+def reward_fn(world: str, layout: str = 'paper', scheme: str = 'paper'):  # noqa: ANN201
+    """``f(observations, states, collided, raw=None) -> (rewards, goal)`` for a world's task (:mod:`ppsr_ros.worlds`).
 
     ``observations`` are scaled as the learner sees them; ``raw``, when given, is what the simulator
     returned (the room's uint8 images), which spares converting back.
     """
-    if world == 'room':
-        w = room_world.RoomWorld(layout)
-
-        def room(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],  # noqa: ANN202
-                 raw: NDArray[np.uint8] | None = None):
-            images = raw if raw is not None else np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0)
-            return room_world.rewards(w, np.asarray(images, np.uint8).reshape(-1, 10, 10, 3), collided)
-
-        return room
-
-    def pen(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],  # noqa: ANN202
-            raw: FloatArray | None = None):
-        return pen_world.rewards(np.asarray(states)[:, 0], collided)
-
-    return pen
+    return get_world(world).rewards(layout, scheme)
 
 
-def allowed_actions(world: str) -> list[int]:
-    """What a greedy policy may choose: every action but the room's no-op."""
-    return [a for a in range(6) if not (world == 'room' and a == NOOP)]
+def _rewards_along(traces: Traces, steps: int, rewards) -> tuple[FloatArray, NDArray[np.bool_]]:  # noqa: ANN001
+    """Rewards and goal flags of steps ``1..steps`` of every trace, step after step (the order of the experience)."""
+    out = [rewards(traces.observations[:, t], traces.states[:, t], traces.collided[:, t]) for t in range(1, steps + 1)]
+    return np.concatenate([r for r, _ in out]), np.concatenate([g for _, g in out])
 
 
 def _experience_from(states_fn, traces: Traces, steps: int, rewards) -> Transitions:  # noqa: ANN001
     steps = min(steps, traces.actions.shape[1])
-    xs, acts, rs, nxt, term = [], [], [], [], []
-    x = states_fn(None, 0)
+    xs = [states_fn(None, 0)]
     for t in range(steps):
-        a = traces.actions[:, t]
-        x_next = states_fn(x, t + 1)
-        r, goal = rewards(traces.observations[:, t + 1], traces.states[:, t + 1], traces.collided[:, t + 1])
-        xs.append(x)
-        acts.append(a)
-        rs.append(r)
-        nxt.append(x_next)
-        term.append(goal)
-        x = x_next
-    return Transitions(np.concatenate(xs), np.concatenate(acts).astype(np.int64), np.concatenate(rs),
-                       np.concatenate(nxt), np.concatenate(term))
+        xs.append(states_fn(xs[-1], t + 1))
+    r, goal = _rewards_along(traces, steps, rewards)
+    return Transitions(np.concatenate(xs[:-1]), traces.actions[:, :steps].T.reshape(-1).astype(np.int64), r,
+                       np.concatenate(xs[1:]), goal)
+
+
+def tracked_experience(tracker: StateTracker, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    """Track each trace's state from its first observation for ``steps`` steps; every (x, a, r, x')."""
+
+    def states(prev: FloatArray | None, t: int) -> FloatArray:
+        if prev is None:
+            tracker.start(traces.observations[:, 0])
+        else:
+            tracker.step(traces.actions[:, t - 1], traces.observations[:, t])
+        return tracker.states()
+
+    return _experience_from(states, traces, steps, rewards)
 
 
 def belief_experience(filt: BeliefFilter, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
-    """Filter each trace from the average initial state for ``steps`` steps; every (b, a, r, b')."""
-    n = len(traces)
-
-    def beliefs(prev: FloatArray | None, t: int) -> FloatArray:
-        if prev is None:
-            return np.tile(filt.initial, (n, 1))
-        out, _ = filt.update_batch(prev, traces.actions[:, t - 1], traces.observations[:, t])
-        return out
-
-    return _experience_from(beliefs, traces, steps, rewards)
+    """The paper's belief points: each trace filtered (Eq. 15) from the average initial state for ``steps`` steps."""
+    return tracked_experience(StateTracker(filt, 'recursive', k=1), traces, steps=steps, rewards=rewards)
 
 
 def oracle_experience(traces: Traces, *, steps: int, rewards, metric: str) -> Transitions:  # noqa: ANN001
     """The same experience with the true pose (as label vectors) in place of the belief."""
     return _experience_from(lambda prev, t: label_vectors(traces.states[:, t], metric), traces, steps, rewards)
+
+
+def simulated_experience(tracker: StateTracker | None, world: str, *, layout: str, traces: int, steps: int,
+                         seed: int, schemes: Sequence[str] = ('paper',)) -> dict[str, Transitions]:
+    """Belief points where the agent will be: ``traces`` random walks of ``steps`` actions from starts
+    uniform over the world (the room's recorded walks hug the walls), their states tracked as at
+    run time (``tracker``; the true pose as label vectors when None), with the rewards of each scheme."""
+    w = get_world(world)
+    sim = simulate_traces(world, traces, steps, layout=layout, seed=seed)
+    first = w.rewards(layout, schemes[0])
+    if tracker is None:
+        base = oracle_experience(sim, steps=steps, rewards=first, metric=w.label_metric)
+    else:
+        base = tracked_experience(tracker, sim, steps=steps, rewards=first)
+    out = {schemes[0]: base}
+    for scheme in schemes[1:]:
+        r, goal = _rewards_along(sim, steps, w.rewards(layout, scheme))
+        out[scheme] = Transitions(base.states, base.actions, r, base.next_states, goal)
+    return out
 
 
 def plan(experience: Transitions, world: str, *, dims: Sequence[int] | None = None, **options: float) -> Policy:
@@ -127,7 +124,8 @@ def plan(experience: Transitions, world: str, *, dims: Sequence[int] | None = No
         d = list(dims)
         experience = Transitions(experience.states[:, d], experience.actions, experience.rewards,
                                  experience.next_states[:, d], experience.terminal)
-    return value_iteration(experience, n_actions=6, allowed=allowed_actions(world), **options)  # type: ignore[arg-type]
+    w = get_world(world)
+    return value_iteration(experience, n_actions=w.n_actions, allowed=w.allowed, **options)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -145,40 +143,42 @@ class EpisodeStats:
 
 def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: int, max_steps: int,
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
-                   dims: Sequence[int] | None = None, record_actions: bool = False,
-                   starts: FloatArray | None = None, noise: float | None = None,
+                   tracker: StateTracker | None = None, dims: Sequence[int] | None = None,
+                   record_actions: bool = False, starts: FloatArray | None = None, noise: float | None = None,
                    timings: dict[str, float] | None = None) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
     Args:
         kind: ``'random'``, ``'oracle'`` (policy on true-pose label vectors) or ``'belief'`` (policy on
-            the filtered belief, coordinates ``dims`` when given).
+            the state ``tracker`` tracks, or the recursive belief of ``filt``; coordinates ``dims`` when given).
         record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
         starts: ``(episodes, state_dim)`` start states; random from ``seed`` when omitted.
         noise: the sensors' noise; the world's default when omitted.
         timings: when given, seconds spent per stage are added to it: ``decide`` (policy look-up),
             ``simulate`` (dynamics and sensing), ``reward`` and ``filter``.
 
-    The start poses come from ``seed`` alone, so every agent starts from the same poses.
+    The start poses come from ``seed`` alone, so every agent starts from the same poses. The goal is
+    judged with the paper's reward function (the goal test is the same under every scheme).
     """
-    env = make_env(world, episodes, layout=layout, seed=seed, noise=noise)
+    w = get_world(world)
+    env = w.make_env(episodes, layout=layout, seed=seed, noise=noise)
     if starts is not None:
-        env.reset(np.asarray(starts, dtype=np.float64).reshape(episodes, -1).squeeze(-1) if world == 'pen'
-                  else np.asarray(starts, dtype=np.float64).reshape(episodes, -1))
+        given = np.asarray(starts, dtype=np.float64).reshape(episodes, -1)
+        env.reset(given.squeeze(-1) if w.state_dim == 1 else given)
     rng = np.random.default_rng(seed + 12345)
-    rewards = reward_fn(world, layout)
-    obs = env.observe()
-    states = env.poses
-    _, goal0 = rewards(obs.reshape(episodes, -1) / (255.0 if world == 'room' else 1.0), states,
-                       np.zeros(episodes, bool))
+    rewards = w.rewards(layout, 'paper')
+    raw0 = env.observe()
+    obs0 = raw0.reshape(episodes, -1) / w.obs_scale
+    _, goal0 = rewards(obs0, env.poses, np.zeros(episodes, bool), raw=raw0)
     done = goal0.copy()
     steps = np.where(done, 0, max_steps).astype(np.int64)
     total = np.zeros(episodes)
-    beliefs = np.tile(filt.initial, (episodes, 1)) if filt is not None else None
+    if tracker is None and filt is not None:
+        tracker = StateTracker(filt, 'recursive', k=1)
+    if tracker is not None:
+        tracker.start(obs0)
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
-    metric = 'room' if world == 'room' else 'pen'
     cols = list(dims) if dims is not None else None
-    scale = 255.0 if world == 'room' else 1.0
     clock = _StageClock(timings)
     for t in range(max_steps):
         rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
@@ -186,26 +186,27 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
             break
         clock.start()
         if kind == 'random':
-            actions = rng.integers(0, 6, size=episodes)[rows]  # the same stream whatever has finished
+            actions = rng.integers(0, w.n_actions, size=episodes)[rows]  # the same stream whatever has finished
         elif kind == 'oracle':
             assert policy is not None
-            actions, _ = policy.act(label_vectors(env.poses[rows], metric))
+            actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric))
         else:
-            assert policy is not None and beliefs is not None
-            actions, _ = policy.act(beliefs[rows] if cols is None else beliefs[np.ix_(rows, cols)])
+            assert policy is not None and tracker is not None
+            x = tracker.states(rows)
+            actions, _ = policy.act(x if cols is None else x[:, cols])
         if taken is not None:
             taken[rows, t] = actions
         clock.lap('decide')
         raw = env.step(actions, rows=rows)
-        obs = raw.reshape(len(rows), -1) / scale
+        obs = raw.reshape(len(rows), -1) / w.obs_scale
         clock.lap('simulate')
         r, goal = rewards(obs, env.poses[rows], env.collided[rows], raw=raw)
         total[rows] += r
         steps[rows[goal]] = t + 1
         done[rows[goal]] = True
         clock.lap('reward')
-        if filt is not None and beliefs is not None:
-            beliefs[rows], _ = filt.update_batch(beliefs[rows], actions, obs)
+        if tracker is not None:
+            tracker.step(actions, obs, rows)
         clock.lap('filter')
     return EpisodeStats(steps, done, total), taken
 
@@ -228,21 +229,47 @@ class _StageClock:
             self.t = now
 
 
+def optimal_row(world: str, *, layout: str, episodes: int, seed: int, max_steps: int,
+                count: int | None = None) -> tuple[dict[str, Any], NDArray[np.int64]]:
+    """The exact-optimum row on the first ``count`` of the evaluation's starts (all when None), and its steps.
+
+    A start the search cannot solve within ``max_steps`` counts ``max_steps`` and fails, like an agent.
+    """
+    w = get_world(world)
+    n = episodes if count is None else min(count, episodes)
+    starts = w.make_env(episodes, layout=layout, seed=seed).poses[:n]
+    best = w.optimal(starts, layout=layout, max_steps=max_steps)
+    ok = best >= 0
+    steps = np.where(ok, best, max_steps)
+    lower = np.minimum(w.lower_bound(starts, layout=layout), max_steps)
+    row = {'name': 'optimal (fewest steps found)', 'method': 'optimal', 'dims': [],
+           'mean_steps': float(steps.mean()), 'median_steps': float(np.median(steps)),
+           'success_rate': float(ok.mean()), 'mean_reward': float('nan'), 'starts': n, 'ratio_to_optimal': 1.0,
+           'lower_bound_mean_steps': float(lower.mean())}
+    return row, steps
+
+
 def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,
                    layout: str | None = None, subsets: bool | Collection[str] = False,
+                   optimum_starts: int | None = 500, keep_steps: bool = False,
                    report: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """The evaluation of DESIGN section 9 for some models (``(name, PsrModel)`` pairs).
+    """The closed-loop evaluation of some models (``(name, PsrModel)`` pairs) on the same starts.
 
-    Rows: the random agent; the oracle (the same planner on the true pose, with as many belief points
-    as the largest model: the planner's ceiling); each model. With ``subsets``: every coordinate
-    subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many;
-    all of them, first-k ones included, are in ``subset_selection``), and the best one is reported on
-    these episodes as another row. ``subsets`` may name the models to do this for (default: all or none).
+    Rows: the exact optimum (on the first ``optimum_starts`` starts; every row's ``ratio_to_optimal``
+    is its mean steps on those starts over the optimum's); the random agent; the oracle -- the same
+    planner on the true pose, with as many belief points as the models, one per planning protocol
+    among the models (``paper``: the paper's settings; ``best``: k and gamma chosen on selection
+    starts); each model on the state its policy was planned on. ``keep_steps``: each row also holds
+    its per-episode ``steps`` (for paired comparisons). With ``subsets``: every coordinate
+    subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many),
+    and the best one is reported on these episodes as another row. ``subsets`` may name the models
+    to do this for (default: all or none).
 
     Raises:
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
     """
     from ppsr_ros.errors import PpsrError
+    from ppsr_ros.protocols import SELECT_SEED, plan_oracle
 
     show = report or (lambda row: None)
     worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}
@@ -258,43 +285,64 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     rows: list[dict[str, Any]] = []
     selections: dict[str, Any] = {}
     started = time.monotonic()
+    opt_row, opt_steps = optimal_row(world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps,
+                                     count=optimum_starts)
+    if keep_steps:
+        opt_row['steps'] = opt_steps.tolist()
+    rows.append(opt_row)
+    show(opt_row)
+    n_opt = len(opt_steps)
+    floor = max(float(opt_steps.mean()), 1e-9)
 
     def add(name: str, method: str, dims: list[int], stats: EpisodeStats, **extra: Any) -> None:
-        row = {'name': name, 'method': method, 'dims': dims, **stats.summary(), **extra}
+        row = {'name': name, 'method': method, 'dims': dims, **stats.summary(),
+               'ratio_to_optimal': float(stats.steps[:n_opt].mean()) / floor, **extra}
+        if keep_steps:
+            row['steps'] = stats.steps.tolist()
         rows.append(row)
         show(row)
 
     add('random', 'random', [], evaluate_agent('random', **common)[0])
-    n_plan = max(int(m.meta['policy']['plan_traces']) for _, m in models)
-    steps = max(int(m.meta['policy']['plan_steps']) for _, m in models)
-    sim = simulate_traces(world, n_plan, steps, layout=layout, seed=seed + 1)
-    oracle = plan(oracle_experience(sim, steps=steps, rewards=reward_fn(world, layout),
-                                    metric='room' if world == 'room' else 'pen'), world)
-    oracle.require_converged()
-    add('oracle (true pose)', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0],
-        belief_points=len(oracle.actions))
+    protocols: dict[str, tuple[int, int]] = {}
+    for _, m in models:
+        p = m.meta['policy']
+        proto = p.get('protocol', 'paper')
+        n, k = protocols.get(proto, (0, 0))
+        protocols[proto] = (max(n, int(p['plan_traces'])), max(k, int(p['plan_steps'])))
+    for proto, (n_plan, steps) in sorted(protocols.items()):
+        oracle, chosen = plan_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps)
+        oracle.require_converged()
+        add(f'oracle (true pose, {proto})', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0],
+            protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
+            rewards=chosen['rewards'])
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])
-        stats, _ = evaluate_agent('belief', policy=m.policy(), filt=m.make_filter(), **common)
-        add(f'{method} d={d} ({name})', method, list(range(d)), stats, model=name)
+        p = m.meta['policy']
+        proto, state = p.get('protocol', 'paper'), m.state_kind
+        stats, _ = evaluate_agent('belief', policy=m.policy(), tracker=m.make_tracker(), **common)
+        add(f'{method} d={d} {proto} ({name})', method, list(range(d)), stats, model=name, protocol=proto, state=state,
+            rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'])
         if name not in with_subsets:
             continue
-        select = dict(common, seed=seed + 1000, episodes=max(episodes // 10, 200))
+        select = dict(common, seed=seed + SELECT_SEED, episodes=max(episodes // 10, 200))
         best: tuple[float, list[int]] | None = None
         tried = []
+        opts = {'neighbours': p['neighbours'], 'gamma': p['gamma']}
         for r in range(1, d + 1):
             for combo in itertools.combinations(range(d), r):
-                pol = plan(m.experience(), world, dims=combo)
-                s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=combo, **select)
+                pol = plan(m.experience(), world, dims=combo, **opts)
+                s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=combo, **select)
                 tried.append({'dims': list(combo), **s.summary()})
                 if best is None or tried[-1]['mean_steps'] < best[0]:
                     best = (tried[-1]['mean_steps'], list(combo))
-        selections[name] = {'seed': seed + 1000, 'episodes': select['episodes'], 'subsets': tried}
+        selections[name] = {'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
-        pol = plan(m.experience(), world, dims=best[1])
-        s, _ = evaluate_agent('belief', policy=pol, filt=m.make_filter(), dims=best[1], **common)
-        add(f'{method} best subset {[i + 1 for i in best[1]]} ({name})', method, best[1], s, model=name,
-            selected_on={'seed': seed + 1000, 'episodes': select['episodes'], 'mean_steps': best[0]})
+        pol = plan(m.experience(), world, dims=best[1], **opts)
+        s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], **common)
+        add(f'{method} best subset {[i + 1 for i in best[1]]} {proto} ({name})', method, best[1], s, model=name,
+            protocol=proto, state=state,
+            selected_on={'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'mean_steps': best[0]})
     return {'world': world, 'layout': layout, 'episodes': episodes, 'max_steps': max_steps, 'seed': seed,
-            'agents': rows, 'subset_selection': selections, 'seconds': time.monotonic() - started}
+            'optimum_starts': n_opt, 'agents': rows, 'subset_selection': selections,
+            'seconds': time.monotonic() - started}

@@ -137,6 +137,20 @@ class PsrModel:
         a = self.arrays
         return Transitions(a['plan_states'], a['plan_actions'], a['plan_rewards'], a['plan_next'], a['plan_terminal'])
 
+    @property
+    def state_kind(self) -> str:
+        """The state the policy was planned on (:mod:`ppsr_ros.states`); ``recursive`` without a policy."""
+        return str(self.meta.get('policy', {}).get('state', 'recursive'))
+
+    def make_tracker(self):  # noqa: ANN201
+        """A :class:`ppsr_ros.states.StateTracker` of the policy's state kind."""
+        from ppsr_ros.states import StateTracker
+
+        try:
+            return StateTracker.from_model(self, self.state_kind)
+        except ValueError as exc:
+            raise ModelError(f'the policy\'s state {self.state_kind!r} cannot be tracked: {exc}') from exc
+
     def policy(self) -> Policy:
         """The stored greedy policy."""
         return Policy.from_parts(self.experience(), self.arrays['policy_backed_up'], self.arrays['policy_scale'],
@@ -231,6 +245,8 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
             raise ModelError(f'{path}: missing {", ".join(missing)}')
         specs.update(_POLICY_ARRAYS)
         dims['nP'] = a['plan_actions'].shape[0] if a['plan_actions'].ndim == 1 else -1
+    if 'policy' in meta:
+        _validate_policy_meta(path, meta['policy'])
     for name, (kind, spec) in specs.items():
         arr = a[name]
         want = tuple(dims[s] for s in spec)
@@ -240,3 +256,16 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
             raise ModelError(f'{path}: {name} has dtype {arr.dtype}, expected kind {kind!r}')
         if kind == 'f' and not np.isfinite(arr).all():
             raise ModelError(f'{path}: {name} holds non-finite values')
+
+
+def _validate_policy_meta(path: Path, policy: Any) -> None:
+    """The planning record: a known state kind, protocol and reward scheme."""
+    from ppsr_ros.protocols import PROTOCOLS
+    from ppsr_ros.states import STATE_KINDS
+    from ppsr_ros.worlds import REWARD_SCHEMES
+
+    if not isinstance(policy, dict):
+        raise ModelError(f'{path}: policy metadata is not a mapping')
+    for key, known in (('state', STATE_KINDS), ('protocol', PROTOCOLS), ('rewards', REWARD_SCHEMES)):
+        if key in policy and policy[key] not in known:
+            raise ModelError(f'{path}: policy {key} {policy[key]!r} is not one of {", ".join(known)}')

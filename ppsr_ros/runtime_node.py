@@ -7,8 +7,10 @@ request), and then, step after step: publishes ``belief`` and ``action`` (episod
 the one observation stamped with that action's stamp, filters it, and decides again. An episode ends
 when the room's goal is in view (mean image colour within 0.2 of blue), after ``max_steps`` actions,
 or when ``episodes`` is reached; with ``episodes`` = 0 it runs until stopped. Like the offline
-evaluation, the first action of an episode is chosen from the average initial state and the first
-observation is not filtered (no action led to it), so the two paths choose the same actions.
+evaluation, the first action of an episode is chosen from the state after the first observation, which
+is used as the model's state kind says (``ppsr_ros.states``: the recursive filter does not use it, the
+window states are padded with it), by the same tracker as offline, so the two paths choose the same
+actions.
 
 Bad input (DESIGN section 11) is rejected, counted by kind, logged (throttled) and never turned
 into an action: wrong encoding, size or step of an image; wrong array length or non-finite
@@ -78,12 +80,17 @@ class RuntimeNode(Node):
         self.world = str(self.model.meta['world'])
         self.obs_dim = int(self.model.meta['obs_dim'])
         self.model_id = self.model.model_id
-        # compile the filter's and the look-up's kernels (or load them from numba's cache) now, not on the
+        # compile the tracker's and the look-up's kernels (or load them from numba's cache) now, not on the
         # first observation
-        warm = self.model.make_filter()
-        warm.update(0, np.zeros(self.obs_dim))
-        self.policy.act(warm.belief[None, :])
-        self.filter = self.model.make_filter()
+        try:
+            warm = self.model.make_tracker()
+        except ModelError as exc:
+            raise PpsrError(str(exc)) from exc
+        warm.start(np.zeros((1, self.obs_dim)))
+        warm.step(np.zeros(1, np.int64), np.zeros((1, self.obs_dim)))
+        self.policy.act(warm.states())
+        self.tracker = self.model.make_tracker()
+        self.filter = self.tracker.filter
         self.episodes = int(self.get_parameter('episodes').value)
         self.max_steps = int(self.get_parameter('max_steps').value)
         self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
@@ -260,22 +267,24 @@ class RuntimeNode(Node):
 
     def _decide(self, episode: int, step: int, obs: np.ndarray, goal: bool, queued: float) -> None:
         started = time.perf_counter()
-        ok = True
+        resets = self.filter.resets
         if step == 0:
-            self.filter.reset()
+            self.tracker.start(obs[None, :])
         else:
-            ok = self.filter.update(self._last_action, obs)
-            if not ok:
-                self.diverged += 1
-                self.get_logger().warning(f'belief diverged in episode {episode} step {step}: reset to beta_star '
-                                          f'({self.diverged} so far)', throttle_duration_sec=_THROTTLE_S)
+            self.tracker.step(np.array([self._last_action]), obs[None, :])
+        state = self.tracker.states()
+        ok = self.filter.resets == resets
+        if not ok:
+            self.diverged += 1
+            self.get_logger().warning(f'belief diverged in episode {episode} step {step}: reset to beta_star '
+                                      f'({self.diverged} so far)', throttle_duration_sec=_THROTTLE_S)
         with self._lock:
             if episode != self._episode or self._state != 'stepping':
                 return
             if goal or step >= self.max_steps:
                 self._finish_episode()
                 return
-            action, value = self.policy.act(self.filter.belief[None, :])
+            action, value = self.policy.act(state)
             decided = time.perf_counter()
             index = int(action[0])
             self._last_action = index
@@ -288,7 +297,7 @@ class RuntimeNode(Node):
             self._action_pub.publish(msg)  # the action first: it is what the robot waits for
             self._timing.append((started - queued, decided - started, time.perf_counter() - decided))
             self.actions_sent += 1
-            belief = Belief(episode=episode, step=step, state=[float(v) for v in self.filter.belief], action=index,
+            belief = Belief(episode=episode, step=step, state=[float(v) for v in state[0]], action=index,
                             value=float(value[0]) if ok else float('nan'), model_id=self.model_id)
             belief.header.stamp = msg.header.stamp
             self._belief_pub.publish(belief)

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 __all__ = [
     'ACTIONS',
     'COLOURS',
+    'GOAL_BOUNDS',
     'IMAGE_SHAPE',
     'LAYOUTS',
     'MARGIN',
@@ -101,6 +102,15 @@ _SEGMENTS = ('north', 'east', 'south_w', 'south_e', 'west', 'obstacle')
 
 #: goal: mean image colour within this RGB distance of blue (paper V-D)
 GOAL_DISTANCE = 0.2
+#: where goal poses can be, per layout: a position box and a heading arc (centre, half-width) that
+#: hold every goal pose with room to spare (of 2,000,000 uniform poses, the paper layout's goal poses
+#: have y >= 38.7 and headings within 73 deg of north; the swapped layout's x >= 20.2, y <= 6.3,
+#: within 73 deg of south). An admissible bound of the exact optimum (ppsr_ros.optimal) rests on
+#: it; tests/test_optimal.py checks it on sampled goal poses.
+GOAL_BOUNDS: dict[str, dict[str, tuple[float, float] | float]] = {
+    'paper': {'x': (0.0, 45.0), 'y': (37.5, 45.0), 'heading': np.pi / 2, 'half_width': np.deg2rad(80.0)},
+    'swapped': {'x': (19.0, 45.0), 'y': (0.0, 7.5), 'heading': -np.pi / 2, 'half_width': np.deg2rad(80.0)},
+}
 
 FloatArray = NDArray[np.float64]
 

@@ -28,12 +28,16 @@ def test_tiny_demo_writes_the_report(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     report = (out / 'README.md').read_text()
-    for row in ('| random |', '| oracle (true pose) |', '| spectral d=5 (spectral) |', '| ppsr d=5 (ppsr) |'):
+    for row in ('| optimal (fewest steps found) |', '| random |', '| oracle (true pose, paper) |',
+                '| oracle (true pose, best) |', '| spectral d=5 paper (spectral_paper) |',
+                '| ppsr d=5 best (ppsr_best) |'):
         assert row in report, row
-    assert report.count('- spectral: start') == 2 and report.count('- ppsr: start') == 2
+    assert report.count('- spectral_best: start') == 2 and report.count('- ppsr_best: start') == 2
     result = json.loads((out / 'evaluation.json').read_text())
-    assert [a['method'] for a in result['agents']] == ['random', 'oracle', 'spectral', 'ppsr']
-    for png in ('steps_room_paper.png', 'embedding_spectral.png', 'embedding_ppsr.png'):
+    assert [a['method'] for a in result['agents']] == ['optimal', 'random', 'oracle', 'oracle', 'spectral',
+                                                       'spectral', 'ppsr', 'ppsr']
+    assert all(a['ratio_to_optimal'] >= 1.0 for a in result['agents'])
+    for png in ('steps_room_paper.png', 'embedding_spectral_best.png', 'embedding_ppsr_best.png'):
         assert (out / png).stat().st_size > 5000, png
         assert f']({png})' in report
 

@@ -24,7 +24,7 @@ def model_path(small_room_model: Path) -> Path:
 def _offline(model_path: Path, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     model = load_model(model_path)
     stats, actions = evaluate_agent('belief', world='room', layout='paper', episodes=len(starts), seed=0,
-                                    max_steps=MAX_STEPS, policy=model.policy(), filt=model.make_filter(),
+                                    max_steps=MAX_STEPS, policy=model.policy(), tracker=model.make_tracker(),
                                     record_actions=True, starts=starts)
     return actions, stats.success
 

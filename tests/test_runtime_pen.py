@@ -19,24 +19,28 @@ MAX_STEPS = 15
 @pytest.fixture(scope='module')
 def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A P-PSR pen model with a policy, learned from the pen sample bag (a second or two)."""
-    from ppsr_ros.evaluation import belief_experience, plan, reward_fn
+    from ppsr_ros.evaluation import plan, reward_fn, tracked_experience
     from ppsr_ros.learning import PriorPSR
     from ppsr_ros.model import PsrModel
+    from ppsr_ros.states import StateTracker
     from ppsr_ros.traces import load_episodes, make_traces
 
     episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
     traces = make_traces(episodes, 7)
     est = PriorPSR(dim=4, n_basis=342, n_obs_centres=12, max_iter=60, label_metric='pen').fit(traces)
     model = PsrModel.from_estimator(est, world='pen', layout=None, sources=[], training={'traces': len(traces)})
-    experience = belief_experience(model.make_filter(), traces, steps=3, rewards=reward_fn('pen'))
-    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=3)
+    # the window-filter state (Eq. 15 over the last k steps), so the live path is checked on it too
+    tracker = StateTracker.from_model(model, 'window-filter')
+    experience = tracked_experience(tracker, traces, steps=5, rewards=reward_fn('pen'))
+    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=5,
+                        protocol='best', state='window-filter', rewards='paper', points='training traces')
     return model.save(tmp_path_factory.mktemp('model') / 'pen.npz')
 
 
 def _offline(model_path: Path, starts: np.ndarray):  # noqa: ANN202
     model = load_model(model_path)
     return evaluate_agent('belief', world='pen', layout='paper', episodes=len(starts), seed=0, max_steps=MAX_STEPS,
-                          policy=model.policy(), filt=model.make_filter(), record_actions=True,
+                          policy=model.policy(), tracker=model.make_tracker(), record_actions=True,
                           starts=starts, noise=0.0)
 
 

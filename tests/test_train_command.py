@@ -17,7 +17,7 @@ from ppsr_ros.traces import load_episodes
 
 ROOM = REPO / 'bags' / 'room_paper'
 PEN = REPO / 'bags' / 'pen'
-SMALL = ['--basis', '300', '--obs-centres', '60', '--traces', '1500', '--iters', '40', '--quiet']
+SMALL = ['--basis', '300', '--obs-centres', '60', '--traces', '1500', '--iters', '40', '--quiet', '--protocol', 'paper']
 
 
 def _ppsr(*args: str) -> subprocess.CompletedProcess[str]:
@@ -126,7 +126,7 @@ def test_bad_bags_give_one_line_errors(tmp_path: Path) -> None:
 
 def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
     done = _ppsr('train', str(PEN), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'pen'),
-                 '--iters', '40', '--quiet')
+                 '--iters', '40', '--quiet', '--protocol', 'paper')
     assert done.returncode == 0, done.stderr
     model = load_model(tmp_path / 'pen.npz')
     assert model.meta['world'] == 'pen' and model.meta['obs_dim'] == 12
@@ -138,3 +138,30 @@ def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
     agents = {a['method']: a for a in json.loads((tmp_path / 'pen.json').read_text())['agents']}
     assert agents['ppsr']['success_rate'] > agents['random']['success_rate'] + 0.15
     assert agents['oracle']['success_rate'] >= agents['ppsr']['success_rate']
+    # the pen's optimum is exact, and no agent beats it
+    assert agents['optimal']['success_rate'] == 1.0
+    assert agents['optimal']['mean_steps'] == agents['optimal']['lower_bound_mean_steps']
+    assert min(a['ratio_to_optimal'] for a in agents.values()) >= 1.0
+
+
+def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> None:
+    done = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'best'),
+                 '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
+                 '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
+                 '--gamma', '0.9')
+    assert done.returncode == 0, done.stderr
+    model = load_model(tmp_path / 'best.npz')
+    p = model.meta['policy']
+    assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
+    assert p['rewards'] in ('paper', 'scaled') and p['neighbours'] == 4 and p['gamma'] == 0.9
+    assert len(p['selection']['tried']) == 6  # 3 state kinds x 2 reward schemes
+    assert len(model.arrays['plan_actions']) == 300 * 4
+    assert model.make_tracker().kind == p['state']
+    for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous')):
+        def edit(meta: dict, key: str = key, bad: str = bad) -> None:
+            meta['policy'][key] = bad
+            meta.pop('model_id', None)
+
+        dst = _rewrite(tmp_path / 'best.npz', tmp_path / f'bad_{key}.npz', meta_edit=edit)
+        with pytest.raises(ModelError, match=f'policy {key} {bad!r} is not one of'):
+            load_model(dst)

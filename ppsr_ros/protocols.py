@@ -1,0 +1,148 @@
+"""Planning protocols: how a model's belief points are made and its planner set up (no rclpy).
+
+``paper``
+    The paper's planner as specified (V-A): 5000 training traces filtered for 3 steps from the
+    average initial state with the recursive filter (Eq. 15), the paper's rewards, k = 10, gamma = 0.95.
+    The reproduction.
+``best``
+    This project's planner. Belief points from random walks that start uniformly over the world,
+    their states tracked as at run time, about 10^5 transitions (``traces x steps``). The state kind
+    (:data:`ppsr_ros.states.STATE_KINDS`), the reward scheme (:data:`ppsr_ros.worlds.REWARD_SCHEMES`),
+    k and gamma are chosen on *selection* starts -- a start stream of its own (seed ``SELECT_SEED +
+    seed``), never the starts an evaluation reports -- first the state kind and rewards at k = 4,
+    gamma = 0.9, then k in {4, 10} x gamma in {0.9, 0.95}. The oracle gets the same budget and the
+    same selection of k and gamma on the true pose.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ppsr_ros.evaluation import belief_experience, evaluate_agent, plan, simulated_experience
+from ppsr_ros.planning import Policy, Transitions
+from ppsr_ros.states import STATE_KINDS, StateTracker
+from ppsr_ros.traces import Traces
+from ppsr_ros.worlds import REWARD_SCHEMES, get_world
+
+__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'plan_best', 'plan_oracle', 'plan_paper']
+
+PROTOCOLS = ('paper', 'best')
+#: selection starts come from seed ``SELECT_SEED + seed``; the simulated belief points from ``POINTS_SEED + seed``
+SELECT_SEED = 1000
+POINTS_SEED = 500_000
+Report = Callable[[str], None]
+
+
+@dataclass
+class BestSettings:
+    """The budget and the selection of the ``best`` protocol."""
+
+    traces: int = 20_000
+    steps: int = 5
+    select_episodes: int = 1000
+    max_steps: int = 100
+    states: tuple[str, ...] = STATE_KINDS
+    rewards: tuple[str, ...] = REWARD_SCHEMES
+    neighbours: tuple[int, ...] = (4, 10)
+    gammas: tuple[float, ...] = (0.9, 0.95)
+
+
+def plan_paper(model: Any, traces: Traces, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
+               neighbours: int = 10, gamma: float = 0.95) -> tuple[Transitions, Policy, dict[str, Any]]:
+    """The paper's planner on ``plan_traces`` of the training traces (see the module docstring)."""
+    world = model.meta['world']
+    layout = model.meta.get('layout') or 'paper'
+    n_plan = min(plan_traces, len(traces))
+    pick = np.sort(np.random.default_rng(seed + 1).choice(len(traces), size=n_plan, replace=False))
+    sample = Traces(*(getattr(traces, f)[pick] for f in ('actions', 'observations', 'states', 'collided', 'episode',
+                                                         'start')))
+    filt = model.make_filter()
+    experience = belief_experience(filt, sample, steps=plan_steps, rewards=get_world(world).rewards(layout, 'paper'))
+    policy = plan(experience, world, neighbours=neighbours, gamma=gamma)
+    info = {'protocol': 'paper', 'state': 'recursive', 'rewards': 'paper', 'points': 'training traces',
+            'plan_traces': n_plan, 'plan_steps': plan_steps, 'filter_resets': filt.resets}
+    return experience, policy, info
+
+
+def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], float], report: Report
+            ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    tried = []
+    for c in candidates:
+        mean = run(c)
+        tried.append({**c, 'mean_steps': mean})
+        report(f'select {c}: {mean:.1f} steps')
+    best = min(tried, key=lambda r: r['mean_steps'])
+    return {k: v for k, v in best.items() if k != 'mean_steps'}, tried
+
+
+def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
+              ) -> tuple[Transitions, Policy, dict[str, Any]]:
+    """This project's planner for a model (module docstring); returns the experience, the policy, the record."""
+    cfg = settings or BestSettings()
+    show = report or (lambda line: None)
+    world = model.meta['world']
+    layout = model.meta.get('layout') or 'paper'
+    points: dict[str, dict[str, Transitions]] = {}
+    for kind in cfg.states:
+        try:
+            tracker = StateTracker.from_model(model, kind)
+        except ValueError as exc:
+            show(f'state {kind} skipped: {exc}')
+            continue
+        points[kind] = simulated_experience(tracker, world, layout=layout, traces=cfg.traces, steps=cfg.steps,
+                                            seed=POINTS_SEED + seed, schemes=cfg.rewards)
+    select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
+                  max_steps=cfg.max_steps)
+
+    def run(c: dict[str, Any]) -> float:
+        policy = plan(points[c['state']][c['rewards']], world, neighbours=c['neighbours'], gamma=c['gamma'])
+        if not policy.converged:
+            return float('inf')
+        stats, _ = evaluate_agent('belief', policy=policy, tracker=StateTracker.from_model(model, c['state']), **select)
+        return float(stats.steps.mean())
+
+    first = [{'state': s, 'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]}
+             for s, r in itertools.product(points, cfg.rewards)]
+    chosen, tried = _select(first, run, show)
+    second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)
+              if (k, g) != (cfg.neighbours[0], cfg.gammas[0])]
+    chosen2, tried2 = _select(second, run, show)
+    mean_first = next(t['mean_steps'] for t in tried if {k: v for k, v in t.items() if k != 'mean_steps'} == chosen)
+    if min(t['mean_steps'] for t in tried2) < mean_first:
+        chosen = chosen2
+    experience = points[chosen['state']][chosen['rewards']]
+    policy = plan(experience, world, neighbours=chosen['neighbours'], gamma=chosen['gamma'])
+    info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],
+            'points': 'simulated walks from uniform starts', 'plan_traces': cfg.traces, 'plan_steps': cfg.steps,
+            'selection': {'seed': SELECT_SEED + seed, 'episodes': cfg.select_episodes, 'tried': tried + tried2}}
+    return experience, policy, info
+
+
+def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: int, steps: int,
+                settings: BestSettings | None = None, report: Report | None = None) -> tuple[Policy, dict[str, Any]]:
+    """The planner on the true pose with the same budget: the paper's settings, or k and gamma chosen
+    on selection starts (``best``)."""
+    if protocol == 'paper':
+        experience = simulated_experience(None, world, layout=layout, traces=traces, steps=steps,
+                                          seed=seed + 1)['paper']
+        return plan(experience, world), {'neighbours': 10, 'gamma': 0.95, 'rewards': 'paper'}
+    cfg = settings or BestSettings()
+    points = simulated_experience(None, world, layout=layout, traces=traces, steps=steps, seed=POINTS_SEED + seed + 1,
+                                  schemes=cfg.rewards)
+    select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
+                  max_steps=cfg.max_steps)
+
+    def run(c: dict[str, Any]) -> float:
+        policy = plan(points[c['rewards']], world, neighbours=c['neighbours'], gamma=c['gamma'])
+        return float(evaluate_agent('oracle', policy=policy, **select)[0].steps.mean()) if policy.converged else np.inf
+
+    grid = [{'rewards': r, 'neighbours': k, 'gamma': g}
+            for r, k, g in itertools.product(cfg.rewards, cfg.neighbours, cfg.gammas)]
+    chosen, tried = _select(grid, run, report or (lambda line: None))
+    policy = plan(points[chosen['rewards']], world, neighbours=chosen['neighbours'], gamma=chosen['gamma'])
+    return policy, {**chosen, 'selection': tried}

@@ -1,0 +1,172 @@
+"""The state the planner sees: how a model turns an episode's actions and observations into it (no rclpy).
+
+Three kinds, each recorded in a model's policy and used alike for its belief points, in the
+offline evaluation and in ``belief_runtime``:
+
+``recursive``
+    The paper's filter, Eq. (15): the belief is updated step after step from the average initial
+    state; the first observation of an episode is not used (no action led to it). It drifts: after
+    a few steps it leaves the region of the planner's belief points (docs/method.md).
+``window-filter``
+    Eq. (15) restarted from the average initial state over only the last ``k`` steps, so the state
+    is always a ``k``-step belief, where the planner's points are. Early in an episode the window is
+    padded with the first observation under the no-op when the world has one (the room: the pose
+    does not change, so this is what the robot would have seen); otherwise (the pen) it is shorter.
+``window``
+    The model's own history-to-state map ``J E[phi_T | h] = history_embedding . phi_H(h)`` applied
+    to the last ``k`` observations (padded with the first one early on): non-recursive, the
+    regression the P-PSR priors act on. Models whose history features depend on actions cannot
+    use it (the padding has no actions).
+
+Every row is computed by the same row functions whatever the batch (:mod:`ppsr_ros._kernels`), so
+one live episode and a row of the vectorised evaluation get the same states bit for bit.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ppsr_ros import _kernels
+from ppsr_ros.learning import BeliefFilter
+
+if TYPE_CHECKING:
+    from ppsr_ros.model import PsrModel
+
+__all__ = ['STATE_KINDS', 'StateTracker']
+
+STATE_KINDS = ('recursive', 'window-filter', 'window')
+FloatArray = NDArray[np.float64]
+
+
+class StateTracker:
+    """The planner's state of ``n`` episodes (see the module docstring for the kinds).
+
+    Args:
+        filt: the model's belief filter (Eq. 15).
+        kind: one of :data:`STATE_KINDS`.
+        k: window length (the model's history length).
+        pad_action: the world's no-op, used to pad the ``window-filter`` early on (None: no padding).
+        hist_centres, sigma_hist, embedding: the history features and ``history_embedding`` (``window``).
+
+    Raises:
+        ValueError: on an unknown kind, or ``window`` without the history map.
+    """
+
+    def __init__(self, filt: BeliefFilter, kind: str, *, k: int, pad_action: int | None = None,
+                 hist_centres: FloatArray | None = None, sigma_hist: float | None = None,
+                 embedding: FloatArray | None = None) -> None:
+        if kind not in STATE_KINDS:
+            raise ValueError(f'unknown state kind {kind!r}; expected one of {STATE_KINDS}')
+        if k < 1:
+            raise ValueError(f'the window needs k >= 1, got {k}')
+        self.filter = filt
+        self.kind = kind
+        self.k = int(k)
+        self.pad_action = pad_action
+        self.obs_dim = int(filt.obs_centres.shape[1])
+        if kind == 'window':
+            if hist_centres is None or sigma_hist is None or embedding is None:
+                raise ValueError('the window state needs the history centres, bandwidth and embedding')
+            c = np.asarray(hist_centres, np.float64)
+            if c.shape[1] != self.k * self.obs_dim:
+                raise ValueError(f'history centres of {c.shape[1]} values do not stack k = {k} observations')
+            s2 = float(sigma_hist) ** 2
+            self._hct = np.ascontiguousarray(c.T / s2)
+            self._hc2 = (c * c).sum(1) / (2.0 * s2)
+            self._h_scale = 1.0 / (2.0 * s2)
+            self._emb_t = np.ascontiguousarray(np.asarray(embedding, np.float64).T)  # (nH, d)
+        self.n = 0
+
+    @classmethod
+    def from_model(cls, model: PsrModel, kind: str | None = None) -> StateTracker:
+        """The tracker of a model's policy state kind (or of ``kind``).
+
+        Raises:
+            ValueError: when the model cannot give that kind (e.g. ``window`` with action-conditioned histories).
+        """
+        from ppsr_ros.worlds import get_world
+
+        kind = kind or model.state_kind
+        a = model.arrays
+        if kind == 'window' and a['hist_codes'].size:
+            raise ValueError('the window state needs history features without actions (history_actions = False)')
+        return cls(model.make_filter(), kind, k=int(model.meta['k']), pad_action=get_world(model.meta['world']).noop,
+                   hist_centres=a['hist_centres'], sigma_hist=float(model.meta['bandwidths']['history']),
+                   embedding=a['history_embedding'])
+
+    @property
+    def dim(self) -> int:
+        return self.filter.dim
+
+    # -- episodes ----------------------------------------------------------------------------------
+    def start(self, obs: FloatArray) -> None:
+        """Start ``n`` episodes from their first observations ``(n, D)`` (scaled as the learner sees them)."""
+        obs = self._check(obs)
+        n = len(obs)
+        self.n = n
+        if self.kind == 'recursive':
+            self._belief = np.tile(self.filter.initial, (n, 1))
+        elif self.kind == 'window-filter':
+            e, tot = self.filter._responses(obs)
+            self._e = np.repeat(e[:, None, :], self.k, axis=1)
+            self._tot = np.repeat(tot[:, None], self.k, axis=1)
+            self._act = np.full((n, self.k), 0 if self.pad_action is None else self.pad_action, np.intp)
+            self._count = np.full(n, self.k if self.pad_action is not None else 0, np.int64)
+        else:
+            self._obs = np.repeat(obs[:, None, :], self.k, axis=1)
+
+    def step(self, actions: NDArray[np.integer], obs: FloatArray, rows: NDArray[np.intp] | None = None) -> None:
+        """Condition the episodes ``rows`` (all when omitted) on the action taken and what followed."""
+        idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
+        obs = self._check(obs)
+        actions = np.asarray(actions, np.intp).reshape(-1)
+        if len(obs) != len(idx) or len(actions) != len(idx):
+            raise ValueError(f'{len(actions)} actions and {len(obs)} observations for {len(idx)} episodes')
+        if self.kind == 'recursive':
+            self._belief[idx], _ = self.filter.update_batch(self._belief[idx], actions, obs)
+        elif self.kind == 'window-filter':
+            if len(actions) and (actions.min() < 0 or actions.max() >= len(self.filter._ops_flat)):
+                raise ValueError(f'action out of range 0..{len(self.filter._ops_flat) - 1}')
+            e, tot = self.filter._responses(obs)
+            self._e[idx] = np.concatenate([self._e[idx, 1:], e[:, None, :]], axis=1)
+            self._tot[idx] = np.concatenate([self._tot[idx, 1:], tot[:, None]], axis=1)
+            self._act[idx] = np.concatenate([self._act[idx, 1:], actions[:, None]], axis=1)
+            self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
+        else:
+            self._obs[idx] = np.concatenate([self._obs[idx, 1:], obs[:, None, :]], axis=1)
+
+    def states(self, rows: NDArray[np.intp] | None = None) -> FloatArray:
+        """``(len(rows), d)`` states of the episodes ``rows`` (all when omitted)."""
+        idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
+        if self.kind == 'recursive':
+            return self._belief[idx].copy()
+        if self.kind == 'window-filter':
+            f = self.filter
+            b = np.tile(f.initial, (len(idx), 1))
+            count = self._count[idx]
+            for j in range(self.k):
+                valid = j >= self.k - count
+                nxt, bad = _kernels.filter_rows(np.ascontiguousarray(self._e[idx, j]),
+                                                np.ascontiguousarray(self._tot[idx, j]), f._ops_flat,
+                                                np.ascontiguousarray(self._act[idx, j]), b, f.beta_inf, f.initial,
+                                                f._inf_norm)
+                f.resets += int((bad & valid).sum())
+                b = np.where(valid[:, None], nxt, b)
+            return b
+        h = self._obs[idx].reshape(len(idx), -1)
+        logit, top = _kernels.logits(h, self._hct, self._hc2, with_max=True)
+        h2 = (h * h).sum(axis=1) * self._h_scale
+        phi = np.empty((len(idx), logit.shape[1] + 1))
+        phi[:, 0] = 1.0
+        phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
+        return _kernels.matvec_rows(phi, self._emb_t)
+
+    def _check(self, obs: FloatArray) -> FloatArray:
+        obs = np.asarray(obs, np.float64)
+        obs = obs.reshape(len(obs), -1) if obs.ndim > 1 else obs.reshape(1, -1)
+        if obs.shape[1] != self.obs_dim:
+            raise ValueError(f'observations of {obs.shape[1]} values; the model expects {self.obs_dim}')
+        return obs

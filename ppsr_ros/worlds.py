@@ -1,0 +1,157 @@
+"""A world as one record: what learning, planning and evaluation need to know about a task (no rclpy).
+
+Each record says how to build the vectorised environment, how its observations are scaled for the
+learner, its label metric, its no-op (if any), the actions a greedy policy may take, its rewards
+under each reward scheme, the goal test and the exact optimum. Modules ask the record instead of
+branching on the world's name.
+
+Reward schemes (a planning option recorded in the model):
+
+``paper``
+    The paper's values. Room (V-D): +100 and terminal when the mean image colour is within 0.2 of
+    blue, -1000 for a bump, -100 when facing another wall. Pen: +100 within 10 deg, -10 at the stop.
+``scaled``
+    Room: +100 goal, -10 bump, no facing-wall penalty (a -1000 bump averaged over k neighbours
+    swamps the goal signal). Pen: as ``paper``.
+
+In both, the goal wins over a bump on the same transition: a forward move that reaches the goal
+while touching the wall is +100 and terminal (the paper's bookkeeping scored it -1000).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_nodes import pen as pen_world
+from sim_nodes import room as room_world
+
+__all__ = ['REWARD_SCHEMES', 'World', 'get_world', 'register', 'WORLDS']
+
+FloatArray = NDArray[np.float64]
+REWARD_SCHEMES = ('paper', 'scaled')
+#: ``f(observations, states, collided, raw=None) -> (rewards, goal)``
+RewardFn = Callable[..., tuple[FloatArray, NDArray[np.bool_]]]
+
+
+@dataclass(frozen=True)
+class World:
+    """The record of one world (see the module docstring)."""
+
+    name: str
+    make_env: Callable[..., Any]                     # (n, *, layout, seed, noise) -> env with observe/step/reset/poses
+    obs_scale: float                                 # raw observation / obs_scale = what the learner sees
+    label_metric: str                                # for label_vectors
+    n_actions: int
+    state_dim: int
+    noop: int | None                                 # an action that changes nothing, or None
+    make_rewards: Callable[[str, str], RewardFn]     # (layout, scheme) -> reward function
+    optimal: Callable[..., NDArray[np.int64]]        # (starts, *, layout, max_steps) -> fewest steps (-1: none)
+    lower_bound: Callable[..., NDArray[np.int64]]    # (starts, *, layout) -> a bound no path beats
+    layouts: tuple[str, ...] = ('paper',)
+    defaults: dict[str, Any] = field(default_factory=dict)  # model sizes: n_basis, n_obs_centres
+
+    @property
+    def allowed(self) -> list[int]:
+        """What a greedy policy may choose: every action but the no-op (it can fix the robot for good)."""
+        return [a for a in range(self.n_actions) if a != self.noop]
+
+    def rewards(self, layout: str = 'paper', scheme: str = 'paper') -> RewardFn:
+        """The reward function of a layout and scheme.
+
+        Raises:
+            ValueError: on an unknown scheme or layout.
+        """
+        if scheme not in REWARD_SCHEMES:
+            raise ValueError(f'unknown reward scheme {scheme!r}; expected one of {REWARD_SCHEMES}')
+        if layout not in self.layouts:
+            raise ValueError(f'unknown layout {layout!r} of the {self.name} world; expected one of {self.layouts}')
+        return self.make_rewards(layout, scheme)
+
+
+WORLDS: dict[str, World] = {}
+
+
+def register(world: World) -> World:
+    """Add a world record (tests register small ones)."""
+    WORLDS[world.name] = world
+    return world
+
+
+def get_world(name: str) -> World:
+    """The record of a world.
+
+    Raises:
+        ValueError: for a world nobody registered.
+    """
+    try:
+        return WORLDS[name]
+    except KeyError:
+        raise ValueError(f'unknown world {name!r}; known: {sorted(WORLDS)}') from None
+
+
+# -- the room -------------------------------------------------------------------------------------
+_ROOM_PENALTIES = {'paper': (-1000.0, -100.0), 'scaled': (-10.0, 0.0)}
+
+
+def _room_rewards(layout: str, scheme: str) -> RewardFn:
+    w = room_world.RoomWorld(layout)
+    bump, facing = _ROOM_PENALTIES[scheme]
+
+    def rewards(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],
+                raw: NDArray[np.uint8] | None = None) -> tuple[FloatArray, NDArray[np.bool_]]:
+        images = raw if raw is not None else np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0)
+        images = np.asarray(images, np.uint8).reshape(-1, 10, 10, 3)
+        mean = room_world.mean_colour(images)
+        goal = room_world.goal_mask(images)
+        r = np.where(w.facing_other_wall(images, mean=mean), facing, 0.0)
+        r = np.where(collided, bump, r)
+        return np.where(goal, 100.0, r), goal
+
+    return rewards
+
+
+def _room_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None) -> room_world.RoomEnv:
+    return room_world.RoomEnv(n, layout=layout, seed=seed, **({} if noise is None else {'noise': noise}))
+
+
+def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200) -> NDArray[np.int64]:
+    from ppsr_ros.optimal import room_optimal_steps
+
+    return room_optimal_steps(starts, layout=layout, max_steps=max_steps)
+
+
+def _room_lower(starts: FloatArray, *, layout: str = 'paper') -> NDArray[np.int64]:
+    from ppsr_ros.optimal import room_lower_bound
+
+    return room_lower_bound(starts, layout=layout)
+
+
+# -- the pen --------------------------------------------------------------------------------------
+def _pen_rewards(layout: str, scheme: str) -> RewardFn:
+    def rewards(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],
+                raw: FloatArray | None = None) -> tuple[FloatArray, NDArray[np.bool_]]:
+        return pen_world.rewards(np.asarray(states)[:, 0], collided)
+
+    return rewards
+
+
+def _pen_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None) -> pen_world.PenEnv:
+    return pen_world.PenEnv(n, seed=seed, **({} if noise is None else {'noise': noise}))
+
+
+def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200) -> NDArray[np.int64]:
+    from ppsr_ros.optimal import pen_optimal_steps
+
+    return pen_optimal_steps(np.asarray(starts).reshape(-1), max_steps=max_steps)
+
+
+register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal, _room_lower,
+               layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500}))
+register(World('pen', _pen_env, 1.0, 'pen', pen_world.N_ACTIONS, 1, None, _pen_rewards, _pen_optimal,
+               lambda starts, layout='paper': _pen_optimal(starts, layout=layout),
+               defaults={'n_basis': 342, 'n_obs_centres': 12}))

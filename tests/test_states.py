@@ -1,0 +1,81 @@
+"""The planner's state kinds: what each computes, one live row equals a batch row, bad shapes refused."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppsr_ros.evaluation import simulate_traces
+from ppsr_ros.features import split_trace
+from ppsr_ros.model import load_model
+from ppsr_ros.states import STATE_KINDS, StateTracker
+
+
+@pytest.fixture(scope='module')
+def walks():
+    return simulate_traces('room', 12, 6, seed=4)
+
+
+def _track(tracker: StateTracker, traces, steps: int) -> np.ndarray:
+    tracker.start(traces.observations[:, 0])
+    for t in range(steps):
+        tracker.step(traces.actions[:, t], traces.observations[:, t + 1])
+    return tracker.states()
+
+
+@pytest.mark.parametrize('kind', STATE_KINDS)
+def test_one_live_row_equals_its_batch_row_bit_for_bit(small_room_model: Path, walks, kind: str) -> None:
+    model = load_model(small_room_model)
+    batch = _track(StateTracker.from_model(model, kind), walks, 5)
+    for i in (0, 7, 11):
+        one = type(walks)(*(getattr(walks, f)[i:i + 1] for f in ('actions', 'observations', 'states', 'collided',
+                                                                 'episode', 'start')))
+        np.testing.assert_array_equal(_track(StateTracker.from_model(model, kind), one, 5)[0], batch[i])
+
+
+def test_window_state_is_the_models_history_map(small_room_model: Path, walks) -> None:
+    model = load_model(small_room_model)
+    k = int(model.meta['k'])
+    got = _track(StateTracker.from_model(model, 'window'), walks, 5)
+    # the history of the last k observations o_3, o_4, o_5 (split_trace counts o_1 as its first)
+    tail = type(walks)(walks.actions[:, 2:5], walks.observations[:, 2:6], walks.states[:, 2:6],
+                       walks.collided[:, 2:6], walks.episode, walks.start)
+    parts = split_trace(np.concatenate([tail.actions, tail.actions, tail.actions[:, :1]], 1),
+                        np.concatenate([tail.observations, tail.observations[:, 1:], tail.observations[:, 1:2]], 1), k)
+    want = model.features().histories(parts['hist_obs'], parts['hist_act']) @ model.arrays['history_embedding'].T
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_window_filter_is_the_filter_over_the_last_k_steps(small_room_model: Path, walks) -> None:
+    model = load_model(small_room_model)
+    k = int(model.meta['k'])
+    got = _track(StateTracker.from_model(model, 'window-filter'), walks, 5)
+    f = model.make_filter()
+    for i in range(len(walks)):
+        want = f.filter(walks.actions[i, 5 - k:5], walks.observations[i, 6 - k:6])[-1]
+        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-12)
+    # early in an episode the window is padded with the first image under the no-op
+    early = _track(StateTracker.from_model(model, 'window-filter'), walks, 0)
+    want0 = f.filter(np.ones(k, np.int64), np.repeat(walks.observations[0, :1], k, 0))[-1]
+    np.testing.assert_allclose(early[0], want0, rtol=1e-9, atol=1e-12)
+
+
+def test_recursive_state_is_the_papers_filter(small_room_model: Path, walks) -> None:
+    model = load_model(small_room_model)
+    got = _track(StateTracker.from_model(model, 'recursive'), walks, 5)
+    f = model.make_filter()
+    np.testing.assert_array_equal(got[3], f.filter(walks.actions[3, :5], walks.observations[3, 1:6])[-1])
+
+
+@pytest.mark.parametrize('kind', STATE_KINDS)
+def test_wrong_shapes_are_refused(small_room_model: Path, kind: str) -> None:
+    tracker = StateTracker.from_model(load_model(small_room_model), kind)
+    with pytest.raises(ValueError, match='observations of 299 values; the model expects 300'):
+        tracker.start(np.zeros((2, 299)))
+    tracker.start(np.zeros((2, 300)))
+    with pytest.raises(ValueError, match='1 actions and 2 observations for 2 episodes'):
+        tracker.step(np.zeros(1, np.int64), np.zeros((2, 300)))
+    with pytest.raises(ValueError, match='unknown state kind'):
+        StateTracker.from_model(load_model(small_room_model), 'drifting')
