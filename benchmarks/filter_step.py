@@ -103,6 +103,30 @@ def main() -> None:
                      'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py', 'stages_us': stages})
+    # one live step of each state kind (ppsr_ros.states): the tracker's step, its state, the look-up
+    from ppsr_ros.states import STATE_KINDS, StateTracker
+
+    for kind in STATE_KINDS:
+        tracker = StateTracker.from_model(model, kind)
+        tracker.start(images[:1])
+
+        def live(tracker: StateTracker = tracker) -> None:
+            i[0] += 1
+            t = i[0] % len(walk)
+            tracker.step(walk[t:t + 1], images[t:t + 1])
+            policy.act(tracker.states())
+
+        live()
+        t = timed(live, repeats)
+        med = statistics.median(t) * 1e6
+        rows.append({'figure': f'live step, state {kind}: tracker step + state + policy look-up '
+                               f'(d={model.meta["dim"]}, {len(c)} centres, '
+                               f'{len(model.arrays["hist_centres"])} history centres)', 'unit': 'us',
+                     'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
+                     'floor': statistics.median(floor_t) * 1e6,
+                     'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
+                     'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
+                     'command': 'python benchmarks/filter_step.py', 'stages_us': {}})
     write('filter_step', rows)
 
 

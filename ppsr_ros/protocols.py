@@ -111,10 +111,12 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
     chosen, tried = _select(first, run, show)
     second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)
               if (k, g) != (cfg.neighbours[0], cfg.gammas[0])]
-    chosen2, tried2 = _select(second, run, show)
-    mean_first = next(t['mean_steps'] for t in tried if {k: v for k, v in t.items() if k != 'mean_steps'} == chosen)
-    if min(t['mean_steps'] for t in tried2) < mean_first:
-        chosen = chosen2
+    tried2: list[dict[str, Any]] = []
+    if second:
+        chosen2, tried2 = _select(second, run, show)
+        mean_first = min(t['mean_steps'] for t in tried)
+        if min(t['mean_steps'] for t in tried2) < mean_first:
+            chosen = chosen2
     experience = points[chosen['state']][chosen['rewards']]
     policy = plan(experience, world, neighbours=chosen['neighbours'], gamma=chosen['gamma'])
     info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],

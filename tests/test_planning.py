@@ -121,7 +121,12 @@ def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_pat
     result = json.loads(out.read_text())
     assert (result['world'], result['layout'], result['episodes'], result['max_steps']) == ('room', 'paper', 150, 30)
     methods = [a['method'] for a in result['agents']]
-    assert methods == ['random', 'oracle', 'ppsr', 'ppsr']   # the full model and its best subset
+    # the optimum, random, the oracle of the model's protocol, the full model and its best subset
+    assert methods == ['optimal', 'random', 'oracle', 'ppsr', 'ppsr']
+    optimal = result['agents'][0]
+    assert optimal['lower_bound_mean_steps'] <= optimal['mean_steps'] and optimal['starts'] == 150
+    assert optimal['success_rate'] >= max(a['success_rate'] for a in result['agents'])  # no agent reaches more
+    assert all(a['ratio_to_optimal'] >= 1.0 for a in result['agents'][1:])
     selection = result['subset_selection'][small_room_model.stem]
     assert len(selection['subsets']) == 2 ** 4 - 1           # every non-empty subset of 4 dimensions
     assert selection['seed'] != result['seed']                # chosen on other episodes
@@ -129,6 +134,6 @@ def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_pat
     assert best['dims'] == min(selection['subsets'], key=lambda s: s['mean_steps'])['dims']
     for a in result['agents']:
         assert set(a) >= {'name', 'method', 'dims', 'mean_steps', 'median_steps', 'success_rate', 'mean_reward'}
-        assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30
+        assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30 and 'ratio_to_optimal' in a
     assert (tmp_path / 'fig' / 'steps_room_paper.png').stat().st_size > 1000
     assert load_model(small_room_model).policy().converged
