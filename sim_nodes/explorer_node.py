@@ -86,6 +86,9 @@ class ExplorerNode(Node):
             topics = ['ground_truth'] + ([self.obs_topic] if self.obs_topic else [])
             if any(self.count_subscribers(t) < self.wait_for + (t == 'ground_truth') for t in topics):
                 return False
+            # the simulator and the others matched with our action publisher (a matched count, not the graph)
+            if self._pub.get_subscription_count() < 1 + self.wait_for:
+                return False
             # graph discovery is per participant: let the other side match too
             now = time.monotonic()
             if self._settle_until is None:

@@ -16,11 +16,13 @@ K, L = 3, 6
 def _listen(executor, ns: str, obs_type, obs_topic: str, name: str):
     from ppsr_msgs.msg import Action, GroundTruth
 
-    from ppsr_ros.qos import RELIABLE, SENSOR
+    from ppsr_ros.qos import RELIABLE, SENSOR, compatible_subscription_qos
 
+    # best effort like the sensor publisher (a reliable reader would not match it), but a deep history:
+    # with the sensor profile's depth of 5 a listener on a busy machine lost images it counts
     return listen(executor, name, {'action': (Action, f'{ns}/action', RELIABLE),
                                    'gt': (GroundTruth, f'{ns}/ground_truth', RELIABLE),
-                                   'obs': (obs_type, f'{ns}/{obs_topic}', SENSOR)})
+                                   'obs': (obs_type, f'{ns}/{obs_topic}', compatible_subscription_qos([SENSOR]))})
 
 
 def _stamp(m) -> int:
@@ -34,8 +36,14 @@ def test_explorer_drives_a_sim_in_lockstep(world: str, executor, processes) -> N
 
     ns = f'/explore_{world}'
     obs_type, obs_topic = (Image, 'camera/image_raw') if world == 'room' else (TactilePressures, 'tactile/pressures')
-    _, got = _listen(executor, ns, obs_type, obs_topic, f'listener_{world}')
+    node, got = _listen(executor, ns, obs_type, obs_topic, f'listener_{world}')
     sim = processes.start(f'{world}_sim', '--ros-args', '-r', f'__ns:={ns}', '-p', 'seed:=4')
+    # the listener matched with the simulator's publishers before any episode starts (a condition, not a
+    # time: under load discovery is slow); the explorer then waits until its action publisher has
+    # matched both the simulator and this listener (wait_for_subscribers = 1)
+    subs = {s.topic_name.rsplit('/', 1)[-1]: s for s in node.subscriptions}
+    assert spin_until(executor, lambda: subs['ground_truth'].get_publisher_count() >= 1
+                      and subs[obs_topic.rsplit('/', 1)[-1]].get_publisher_count() >= 1, timeout=60.0)
     explorer = processes.start('explorer', '--ros-args', '-r', f'__ns:={ns}', '-p', f'episodes:={K}',
                                '-p', f'steps:={L}', '-p', 'wait_for_subscribers:=1',
                                '-p', f'observation_topic:={obs_topic}')
