@@ -4,8 +4,8 @@
     python benchmarks/run_all.py --summarise    # rebuild the summary after rerunning one script
 
 Writes ``<DIR>/<name>.json`` per script, ``<DIR>/../benchmarks.json`` (all rows) and
-``<DIR>/../benchmarks.md`` (the table of DESIGN section 10). ``--quick`` runs each script at toy sizes so
-that CI keeps them working; its figures mean nothing and nothing asserts them.
+``<DIR>/../benchmarks.md`` (figures, floors and targets; README.md's Benchmarks section summarises
+it). ``--quick`` runs each script at toy sizes so that CI keeps them working; its figures mean nothing and nothing asserts them.
 """
 
 from __future__ import annotations

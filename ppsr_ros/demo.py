@@ -9,7 +9,7 @@ Stages (each shows its progress and time):
    each planned under the paper protocol and under ours (``ppsr_ros.protocols``);
 3. evaluate them in the vectorised closed loop beside the optimum, the random agent and the true-pose oracle;
 4. run ``room_sim`` + ``belief_runtime`` live for a few episodes from fixed start poses (our protocol's models);
-5. write ``<out>/README.md`` (the table of DESIGN section 9, the live episodes) and PNG figures.
+5. write ``<out>/README.md`` (the evaluation table, the live episodes) and PNG figures.
 
 Ctrl-C stops every process it started; a bag interrupted mid-recording stays ``*.partial`` and a
 model is only ever written whole (temporary name, then rename), so nothing half-made is presented as

@@ -1,4 +1,4 @@
-"""Belief points, planning for a model, and the closed-loop evaluation (DESIGN sections 7 and 9).
+"""Belief points, planning for a model, and the closed-loop evaluation (README: Planning and acting).
 
 No rclpy. The closed loop runs N simulated episodes at once; the learned agents see only what the
 robot sees (images or pressures, and their own actions); the oracle sees the true pose. An episode

@@ -12,7 +12,7 @@ its test at ``t`` steps ``k+1..2k``, its test at ``t+1`` steps ``k+2..2k+1``, an
   observations, optionally conditioned on the history's actions like the tests.
 * **Observation weights** for the indicator of Eqs. (3)/(14): ``w_i(o) = K(o, o^(i)) / Z`` over
   observation centres ``o^(i)``, computed as a softmax in log space (over 900-dimensional stacks the
-  kernel values underflow otherwise, FINDINGS item 3).
+  kernel values underflow otherwise).
 
 Bandwidths follow the median heuristic: ``sigma = factor * median pairwise distance`` of a sample of
 the inputs, unless given. Centres are drawn from the *distinct* inputs, so when there are fewer

@@ -20,10 +20,12 @@ to 0 as ``A -> 0``), stated and tested:
 1. the m projected features are whitened (``W = Cov^{-1/2}``) and the penalty ``|A A^T - I|_F^2``
    fixes the embedding's scale (its covariance) to the identity;
 2. the leading singular direction ``u_1``, which carries the normaliser ``beta_inf^T b``, is kept as
-   a fixed first row; A learns the other ``d - 1`` rows (FINDINGS item 7).
+   a fixed first row; A learns the other ``d - 1`` rows (learning all d rows can drop the
+   direction that carries the normaliser, and ``beta_inf^T b`` becomes ill-posed: 16-24 %
+   normaliser failures in a prototype).
 
 The priors act on pairs of training tests. By default on the *history-conditional* test features
-``E[phi_T | h] = P_TH (P_HH + lambda I)^{-1} phi_H`` (FINDINGS item 8: single-sample,
+``E[phi_T | h] = P_TH (P_HH + lambda I)^{-1} phi_H`` (single-sample,
 action-conditioned test features of consecutive steps share no basis functions); ``'sample'`` uses
 the raw features. Each loss is divided by its value at the spectral start, so the weights compare.
 """

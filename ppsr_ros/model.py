@@ -1,4 +1,4 @@
-"""The model file (DESIGN section 8): one versioned ``.npz`` that loads without pickle.
+"""The model file (README: Learning): one versioned ``.npz`` that loads without pickle.
 
 Layout: plain numeric arrays plus ``meta``, a JSON document stored as a 0-d unicode array. The file
 is read with ``numpy.load(..., allow_pickle=False)``; every array's dtype and shape is checked
@@ -45,7 +45,7 @@ _ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'history_embedding': ('f', ('d', 'nH')),
     'singular_values': ('f', ('nS',)),
 }
-#: the optional policy (DESIGN section 7): its experience and backed-up values
+#: the optional policy (README: Planning and acting): its experience and backed-up values
 _POLICY_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'plan_states': ('f', ('nP', 'd')),
     'plan_actions': ('i', ('nP',)),

@@ -14,7 +14,7 @@ its standard deviation over the points. Transitions that start at the same point
 average initial state, for one) are one neighbour with their multiplicity and mean value, so ties
 are never broken arbitrarily (:class:`_Lookup`). The greedy policy is the argmax over the *allowed* actions:
 the room's no-op (index 1: no translation, no turn) is excluded by default, because a greedy policy
-on a filtered belief can reach a fixed point and never move again (FINDINGS item 4).
+on a filtered belief can reach a fixed point and never move again.
 """
 
 from __future__ import annotations

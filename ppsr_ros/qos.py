@@ -1,4 +1,4 @@
-"""QoS profiles of every topic of the ppsr_ros graph, in one place (DESIGN section 3)."""
+"""QoS profiles of every topic of the ppsr_ros graph, in one place (README: Nodes)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """``belief_runtime``: filter live observations with a learned model and act by its policy.
 
 The node is the agent of a closed loop with a simulator (or a robot that follows the same stepping
-contract, DESIGN section 3). It starts each episode with the ``reset`` service (a given start state,
+contract, README: Nodes). It starts each episode with the ``reset`` service (a given start state,
 or the simulator's own start policy), takes the episode's first observation (stamped after the reset
 request), and then, step after step: publishes ``belief`` and ``action`` (episode, step + 1), waits for
 the one observation stamped with that action's stamp, filters it, and decides again. An episode ends
@@ -12,7 +12,7 @@ is used as the model's state kind says (``ppsr_ros.states``: the recursive filte
 window states are padded with it), by the same tracker as offline, so the two paths choose the same
 actions.
 
-Bad input (DESIGN section 11) is rejected, counted by kind, logged (throttled) and never turned
+Bad input is rejected, counted by kind, logged (throttled) and never turned
 into an action: wrong encoding, size or step of an image; wrong array length or non-finite
 pressures; an observation whose stamp is not the pending action's (stale, out of order, or
 unsolicited: this also absorbs floods); a repeat of one already used. A belief the filter's guard

@@ -6,7 +6,7 @@ offline evaluation and in ``belief_runtime``:
 ``recursive``
     The paper's filter, Eq. (15): the belief is updated step after step from the average initial
     state; the first observation of an episode is not used (no action led to it). It drifts: after
-    a few steps it leaves the region of the planner's belief points (docs/method.md).
+    a few steps it leaves the region of the planner's belief points (README: Planning and acting).
 ``window-filter``
     Eq. (15) restarted from the average initial state over only the last ``k`` steps, so the state
     is always a ``k``-step belief, where the planner's points are. Early in an episode the window is

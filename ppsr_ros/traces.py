@@ -1,6 +1,6 @@
 """From a recorded bag to episodes and fixed-length traces (no rclpy).
 
-Pairing (DESIGN section 3): the simulator stamps the observation and the ground-truth label of a
+Pairing (README: Bags): the simulator stamps the observation and the ground-truth label of a
 step with the stamp of the action that caused it, and the label carries the episode and step. So
 an episode is the run of labels ``(e, 0), (e, 1), ...``; each label pairs with the one observation
 of the same stamp and, for step >= 1, with the one action of the same episode and step.

@@ -31,7 +31,8 @@ Sensing
     of the pixel's vertical extent the wall covers, the rest being ceiling (upper half) or floor
     (lower half). This box filter makes the image a continuous function of the distance, so that
     motion towards or away from a wall changes the boundary rows gradually instead of not at all
-    (FINDINGS item 11).
+    (a 1-unit step towards a wall 20-30 units away often changed no pixel when each pixel
+    was sampled at its centre).
 
 Everything is vectorised over N robots; the one-robot API is the same code with N = 1, so the two
 agree exactly.

@@ -1,4 +1,4 @@
-"""The event-driven simulator node shared by the room and the pen (DESIGN section 3).
+"""The event-driven simulator node shared by the room and the pen (README: Nodes).
 
 The world steps once per accepted action and publishes exactly one observation and one
 ground-truth label for it, both stamped with the action's stamp. Subclasses only say how to build
