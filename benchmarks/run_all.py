@@ -5,7 +5,8 @@
 
 Writes ``<DIR>/<name>.json`` per script, ``<DIR>/../benchmarks.json`` (all rows) and
 ``<DIR>/../benchmarks.md`` (figures, floors and targets; README.md's Benchmarks section summarises
-it). ``--quick`` runs each script at toy sizes so that CI keeps them working; its figures mean nothing and nothing asserts them.
+it). ``--quick`` runs each script at toy sizes so that CI keeps them working; its figures mean
+nothing and nothing asserts them.
 """
 
 from __future__ import annotations
