@@ -26,7 +26,7 @@ import numpy as np
 from ppsr_ros.evaluation import belief_experience, evaluate_agent, plan, simulated_experience
 from ppsr_ros.planning import Policy, Transitions
 from ppsr_ros.states import STATE_KINDS, StateTracker
-from ppsr_ros.traces import Traces
+from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
 __all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'plan_best', 'plan_oracle', 'plan_paper']
@@ -57,10 +57,8 @@ def plan_paper(model: Any, traces: Traces, *, seed: int, plan_traces: int = 5000
     """The paper's planner on ``plan_traces`` of the training traces (see the module docstring)."""
     world = model.meta['world']
     layout = model.meta.get('layout') or 'paper'
-    n_plan = min(plan_traces, len(traces))
-    pick = np.sort(np.random.default_rng(seed + 1).choice(len(traces), size=n_plan, replace=False))
-    sample = Traces(*(getattr(traces, f)[pick] for f in ('actions', 'observations', 'states', 'collided', 'episode',
-                                                         'start')))
+    sample = subsample(traces, plan_traces, seed + 1)
+    n_plan = len(sample)
     filt = model.make_filter()
     experience = belief_experience(filt, sample, steps=plan_steps, rewards=get_world(world).rewards(layout, 'paper'))
     policy = plan(experience, world, neighbours=neighbours, gamma=gamma)

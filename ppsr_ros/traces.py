@@ -22,7 +22,8 @@ from numpy.typing import NDArray
 from ppsr_ros.bagio import bag_info, read_messages
 from ppsr_ros.errors import BagError
 
-__all__ = ['WORLD_TOPICS', 'Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces']
+__all__ = ['WORLD_TOPICS', 'Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces',
+           'subsample']
 
 #: the observation topic (relative) and message type of each world
 WORLD_TOPICS = {
@@ -200,3 +201,12 @@ def make_traces(episodes: Sequence[Episode], length: int, *, stride: int = 1) ->
     if not parts['a']:
         raise ValueError(f'no episode has {length} steps')
     return Traces(*(np.concatenate(parts[k]) for k in ('a', 'o', 's', 'c', 'e', 't')))
+
+
+def subsample(traces: Traces, n: int, seed: int) -> Traces:
+    """At most ``n`` of the traces, chosen by ``seed`` and kept in order (all when ``n`` is 0 or larger)."""
+    if not n or n >= len(traces):
+        return traces
+    idx = np.sort(np.random.default_rng(seed).choice(len(traces), size=n, replace=False))
+    return Traces(*(getattr(traces, f)[idx] for f in ('actions', 'observations', 'states', 'collided', 'episode',
+                                                      'start')))

@@ -11,24 +11,13 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
-
 from ppsr_ros.learning import PriorPSR, SpectralPSR
 from ppsr_ros.model import PsrModel
 from ppsr_ros.protocols import BestSettings, plan_best, plan_paper
-from ppsr_ros.traces import Traces
+from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import get_world
 
 __all__ = ['plan_model', 'subsample', 'train_model']
-
-
-def subsample(traces: Traces, n: int, seed: int) -> Traces:
-    """At most ``n`` of the traces, chosen by ``seed`` and kept in order (all when ``n`` is 0 or larger)."""
-    if not n or n >= len(traces):
-        return traces
-    idx = np.sort(np.random.default_rng(seed).choice(len(traces), size=n, replace=False))
-    return Traces(*(getattr(traces, f)[idx] for f in ('actions', 'observations', 'states', 'collided', 'episode',
-                                                      'start')))
 
 
 def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int = 0, layout: str | None = None,
