@@ -9,10 +9,11 @@ matrix-matrix product. Every row here is computed by one row function in a fixed
 the batch; the batch entry points only spread rows over threads. numpy's elementwise ``exp`` and
 row sums sit in between (they too do not depend on the batch).
 
-The k-NN is exact. Each action's points are cut into leaves of 32 by median splits, and a query
-opens leaves in the order of their boxes' lower bounds until no closer point can remain. Filtered
-beliefs lie far from the planner's 3-step points (``results/evaluation/NOTES.md``), where a k-d
-tree visits many nodes; here about a tenth of the leaves are opened. Squared distances are summed
+The k-NN is exact. Each action's points form a k-d tree (median splits along the widest
+coordinate, leaves of 32), searched depth first, the nearer child first, opening a node only while
+its box's lower bound does not exceed the k-th distance found. (An earlier flat list of leaves,
+opened in the order of their bounds, cost a pass over every leaf per query: 90 us a query at
+10^5 points an action.) Squared distances are summed
 coordinate by coordinate (the sum ``scipy.spatial.cKDTree`` forms), and equal distances go to the
 lower point index, so no result depends on the search order.
 
@@ -24,10 +25,11 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ['Index', 'filter_one', 'filter_rows', 'leaves', 'logits', 'matvec_rows', 'neighbours', 'q_values']
+__all__ = ['Index', 'filter_one', 'filter_rows', 'logits', 'matvec_rows', 'neighbours', 'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
+_STACK = 256  # nodes a search holds at once: at most 2 per level of a tree far deeper than any here
 
 
 # -- filter (Eq. 15) -----------------------------------------------------------------------------
@@ -191,74 +193,103 @@ def filter_rows(e: np.ndarray, totals: np.ndarray, ops_flat: np.ndarray, actions
 
 
 # -- k-NN look-up over merged belief points ------------------------------------------------------
-def leaves(points: np.ndarray, starts: np.ndarray, size: int = LEAF) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cut each action's points into leaves of at most ``size`` by median splits along the widest coordinate.
+def tree(points: np.ndarray, starts: np.ndarray, size: int = LEAF) -> tuple[np.ndarray, ...]:
+    """Each action's points as a k-d tree: median splits along the widest coordinate down to leaves of ``size``.
 
-    Returns ``order`` (the points' order, leaf after leaf, each action's leaves together),
-    ``leaf_starts`` (leaf ``l`` is ``order[leaf_starts[l]:leaf_starts[l + 1]]``) and ``action_leaves``
-    (action ``a`` owns leaves ``action_leaves[a]..action_leaves[a+1]-1``).
+    Returns ``order`` (the points' order, leaf after leaf), per node ``left``/``right`` (children;
+    -1 at a leaf), ``first``/``last`` (its points are ``order[first:last]``, a node's points being
+    its children's) and ``roots`` (action ``a``'s tree is rooted at ``roots[a]``; -1: no points).
     """
     order: list[np.ndarray] = []
-    bounds = [0]
-    action_leaves = [0]
-    for a in range(len(starts) - 1):
-        stack = [np.arange(starts[a], starts[a + 1])]
-        while stack:
-            idx = stack.pop()
-            if len(idx) <= size:
-                if len(idx):
-                    order.append(idx)
-                    bounds.append(bounds[-1] + len(idx))
-                continue
+    left: list[int] = []
+    right: list[int] = []
+    first: list[int] = []
+    last: list[int] = []
+    roots = []
+    placed = 0
+
+    def build(idx: np.ndarray) -> int:
+        nonlocal placed
+        node = len(left)
+        left.append(-1), right.append(-1), first.append(placed), last.append(placed)
+        if len(idx) <= size:
+            order.append(idx)
+            placed += len(idx)
+        else:
             x = points[idx]
             axis = int(np.argmax(x.max(0) - x.min(0)))
             split = np.argsort(x[:, axis], kind='stable')
             half = len(idx) // 2
-            stack += [idx[split[half:]], idx[split[:half]]]
-        action_leaves.append(len(bounds) - 1)
-    return (np.concatenate(order) if order else np.zeros(0, np.intp)).astype(np.intp), \
-        np.asarray(bounds, np.intp), np.asarray(action_leaves, np.intp)
+            left[node] = build(idx[split[:half]])
+            right[node] = build(idx[split[half:]])
+        last[node] = placed
+        return node
+
+    for a in range(len(starts) - 1):
+        idx = np.arange(starts[a], starts[a + 1])
+        roots.append(build(idx) if len(idx) else -1)
+    as_ip = [np.asarray(v, np.intp) for v in (left, right, first, last, roots)]
+    return ((np.concatenate(order) if order else np.zeros(0, np.intp)).astype(np.intp), *as_ip)
 
 
 @nb.njit(**_JIT)
-def _nearest(points_t, order, leaf_starts, box_lo, box_hi, la, lb, q, k, nn, dist, gaps, buf):  # noqa: ANN001, ANN202
-    """The k nearest points of leaves ``la..lb-1`` by (distance, index) into ``nn``/``dist``, exactly.
+def _gap(box_lo, box_hi, node, q):  # noqa: ANN001, ANN202
+    """Squared distance from ``q`` to a node's box, summed like a point's distance from gaps no larger."""
+    g = 0.0
+    for c in range(q.shape[0]):
+        x = 0.0
+        if q[c] < box_lo[node, c]:
+            x = box_lo[node, c] - q[c]
+        elif q[c] > box_hi[node, c]:
+            x = q[c] - box_hi[node, c]
+        g += x * x
+    return g
 
-    A leaf is opened in the order of its box's lower bound and only while that bound does not exceed
-    the k-th distance found. The bound is summed like a distance from per-coordinate gaps no larger
-    than any point's, and rounding is monotone, so no point that belongs among the k is skipped.
+
+@nb.njit(**_JIT)
+def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q, k, nn, dist, stack, gaps,
+             buf):  # noqa: ANN001, ANN202
+    """The k nearest points of the tree at ``root`` by (distance, index) into ``nn``/``dist``, exactly.
+
+    Depth first, the nearer child first; a node is opened only while its box's lower bound does not
+    exceed the k-th distance found. The bound is summed like a distance from per-coordinate gaps no
+    larger than any point's, and rounding is monotone, so no point that belongs among the k is
+    skipped, and the result (the k smallest by distance, then index) does not depend on the order.
     """
     d = points_t.shape[0]
     sentinel = points_t.shape[1]
     for t in range(k):
         nn[t] = sentinel
         dist[t] = np.inf
-    n_leaves = lb - la
-    for li in range(n_leaves):
-        g = 0.0
-        for c in range(d):
-            x = 0.0
-            if q[c] < box_lo[la + li, c]:
-                x = box_lo[la + li, c] - q[c]
-            elif q[c] > box_hi[la + li, c]:
-                x = q[c] - box_hi[la + li, c]
-            g += x * x
-        gaps[li] = g
+    if root < 0:
+        return
     worst = np.inf
     worst_i = sentinel
-    while True:  # the nearest unopened leaf next (a few are opened: cheaper than sorting them all)
-        v = -1
-        g = np.inf
-        for li in range(n_leaves):
-            if gaps[li] < g:
-                g = gaps[li]
-                v = li
-        if v < 0 or g > worst:
-            break
-        gaps[v] = np.inf
-        leaf = la + v
-        start = leaf_starts[leaf]
-        m = leaf_starts[leaf + 1] - start
+    top = 0
+    stack[0] = root
+    gaps[0] = _gap(box_lo, box_hi, root, q)
+    top = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if gaps[top] > worst:
+            continue
+        if left[node] >= 0:
+            a, b = left[node], right[node]
+            ga, gb = _gap(box_lo, box_hi, a, q), _gap(box_lo, box_hi, b, q)
+            if ga > gb:
+                a, b, ga, gb = b, a, gb, ga
+            if gb <= worst:  # the farther child below, the nearer on top
+                stack[top] = b
+                gaps[top] = gb
+                top += 1
+            if ga <= worst:
+                stack[top] = a
+                gaps[top] = ga
+                top += 1
+            continue
+        start = first[node]
+        m = last[node] - start
         for i in range(m):
             diff = points_t[0, start + i] - q[0]
             buf[i] = diff * diff
@@ -285,17 +316,18 @@ def _nearest(points_t, order, leaf_starts, box_lo, box_hi, la, lb, q, k, nn, dis
 @nb.njit(**_JIT)
 def _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf):  # noqa: ANN001, ANN202
     """Neighbours and their weights (multiplicity, the farthest counted fractionally) for one belief."""
-    points_t, order, leaf_starts, box_lo, box_hi, action_leaves = index
+    points_t, order, left, right, first, last, box_lo, box_hi, roots = index
     d, n = points_t.shape
     q = np.empty(d)
     for c in range(d):
         q[c] = min(max(belief[c] / scale[c], -limit), limit)
     dist = np.empty(k)
-    gaps = np.empty(box_lo.shape[0])
+    stack = np.empty(_STACK, np.intp)
+    gaps = np.empty(_STACK)
     for j in range(queried.shape[0]):
         a = queried[j]
-        _nearest(points_t, order, leaf_starts, box_lo, box_hi, action_leaves[a], action_leaves[a + 1], q, k,
-                 nn[j], dist, gaps, buf)
+        _nearest(points_t, order, left, right, first, last, box_lo, box_hi, roots[a], q, k, nn[j], dist, stack,
+                 gaps, buf)
         before = 0.0
         for t in range(k):
             m = counts[nn[j, t]] if nn[j, t] < n else 0.0
@@ -355,7 +387,7 @@ def _neighbours_parallel(index, counts, kk, queried, k, beliefs, scale, limit, n
 
 
 class Index:
-    """Merged points grouped by action and cut into leaves (:func:`leaves`), as the kernels read them.
+    """Merged points grouped by action, each action's a k-d tree (:func:`tree`), as the kernels read them.
 
     Args:
         points: ``(n, d)`` scaled points, each action's contiguous (``starts``, as ``np.unique`` sorts).
@@ -363,12 +395,19 @@ class Index:
     """
 
     def __init__(self, points: np.ndarray, starts: np.ndarray) -> None:
-        order, leaf_starts, action_leaves = leaves(points, starts)
+        order, left, right, first, last, roots = tree(points, starts)
         stored = points[order]
-        spans = list(zip(leaf_starts[:-1], leaf_starts[1:], strict=True))
-        lo = np.array([stored[a:b].min(0) for a, b in spans]).reshape(-1, points.shape[1])
-        hi = np.array([stored[a:b].max(0) for a, b in spans]).reshape(-1, points.shape[1])
-        self.arrays = (np.ascontiguousarray(stored.T), order, leaf_starts, lo, hi, action_leaves)
+        d = points.shape[1]
+        lo = np.empty((len(left), d))
+        hi = np.empty((len(left), d))
+        for node in range(len(left) - 1, -1, -1):  # children come after their parent: fill bottom up
+            if left[node] < 0:
+                lo[node] = stored[first[node]:last[node]].min(0) if last[node] > first[node] else np.inf
+                hi[node] = stored[first[node]:last[node]].max(0) if last[node] > first[node] else -np.inf
+            else:
+                lo[node] = np.minimum(lo[left[node]], lo[right[node]])
+                hi[node] = np.maximum(hi[left[node]], hi[right[node]])
+        self.arrays = (np.ascontiguousarray(stored.T), order, left, right, first, last, lo, hi, roots)
         self.n = len(points)
 
 

@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "rewards, k 10, gamma 0.95) or 'best' (simulated walks from uniform starts, state kind, "
                             "rewards, k and gamma chosen on selection starts) (default best)")
     train.add_argument('--plan-traces', type=int, default=None,
-                       help='traces for belief points (default 5000 paper, 20000 best)')
+                       help='traces for belief points (default 5000 paper; best: 60000 simulated walks)')
     train.add_argument('--plan-steps', type=int, default=None, help='steps of each (default 3 paper, 5 best)')
     train.add_argument('--state', choices=['recursive', 'window-filter', 'window'], default=None,
                        help='best: fix the state kind instead of choosing it')
@@ -395,8 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10)')
     train.add_argument('--gamma', type=float, default=None,
                        help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
-    train.add_argument('--select-episodes', type=int, default=1000,
-                       help='best: selection starts each candidate is run on (default 1000)')
+    train.add_argument('--select-episodes', type=int, default=500,
+                       help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
     train.set_defaults(func=cmd_train)

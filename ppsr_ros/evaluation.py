@@ -234,18 +234,22 @@ def optimal_row(world: str, *, layout: str, episodes: int, seed: int, max_steps:
     """The exact-optimum row on the first ``count`` of the evaluation's starts (all when None), and its steps.
 
     A start the search cannot solve within ``max_steps`` counts ``max_steps`` and fails, like an agent.
+    Solved start sets are cached (:func:`ppsr_ros.optimal.cached_optimum`). ``lower_bound_mean_steps``
+    is the mean of what the search proved; ``exact_share`` the share of starts where that is the optimum.
     """
+    from ppsr_ros.optimal import cached_optimum
+
     w = get_world(world)
     n = episodes if count is None else min(count, episodes)
     starts = w.make_env(episodes, layout=layout, seed=seed).poses[:n]
-    best = w.optimal(starts, layout=layout, max_steps=max_steps)
+    best, proven = cached_optimum(world, starts, layout=layout, max_steps=max_steps)
     ok = best >= 0
     steps = np.where(ok, best, max_steps)
-    lower = np.minimum(w.lower_bound(starts, layout=layout), max_steps)
-    row = {'name': 'optimal (fewest steps found)', 'method': 'optimal', 'dims': [],
+    lower = np.minimum(np.where(ok, proven, max_steps), steps)
+    row = {'name': 'optimal (exact fewest steps)', 'method': 'optimal', 'dims': [],
            'mean_steps': float(steps.mean()), 'median_steps': float(np.median(steps)),
            'success_rate': float(ok.mean()), 'mean_reward': float('nan'), 'starts': n, 'ratio_to_optimal': 1.0,
-           'lower_bound_mean_steps': float(lower.mean())}
+           'lower_bound_mean_steps': float(lower.mean()), 'exact_share': float((ok & (proven == best)).mean())}
     return row, steps
 
 

@@ -10,8 +10,9 @@
     (:data:`ppsr_ros.states.STATE_KINDS`), the reward scheme (:data:`ppsr_ros.worlds.REWARD_SCHEMES`),
     k and gamma are chosen on *selection* starts -- a start stream of its own (seed ``SELECT_SEED +
     seed``), never the starts an evaluation reports -- first the state kind and rewards at k = 4,
-    gamma = 0.9, then k in {4, 10} x gamma in {0.9, 0.95}. The oracle gets the same budget and the
-    same selection of k and gamma on the true pose.
+    gamma = 0.9 on a screening share of the points (the first ``screen`` of the walks), then k in
+    {4, 10} x gamma in {0.9, 0.95} on all of them. The oracle gets the same budget and the same
+    selection (rewards on the screening share, then k and gamma) on the true pose.
 """
 
 from __future__ import annotations
@@ -42,9 +43,10 @@ Report = Callable[[str], None]
 class BestSettings:
     """The budget and the selection of the ``best`` protocol."""
 
-    traces: int = 20_000
+    traces: int = 60_000
     steps: int = 5
-    select_episodes: int = 1000
+    select_episodes: int = 500
+    screen: float = 0.2
     max_steps: int = 100
     states: tuple[str, ...] = STATE_KINDS
     rewards: tuple[str, ...] = REWARD_SCHEMES
@@ -65,6 +67,30 @@ def plan_paper(model: Any, traces: Traces, *, seed: int, plan_traces: int = 5000
     info = {'protocol': 'paper', 'state': 'recursive', 'rewards': 'paper', 'points': 'training traces',
             'plan_traces': n_plan, 'plan_steps': plan_steps, 'filter_resets': filt.resets}
     return experience, policy, info
+
+
+def _first_walks(experience: Transitions, walks: int, keep: int) -> Transitions:
+    """The transitions of the first ``keep`` of ``walks`` walks (the experience is step after step)."""
+    rows = np.flatnonzero(np.arange(len(experience)) % walks < keep)
+    return Transitions(experience.states[rows], experience.actions[rows], experience.rewards[rows],
+                       experience.next_states[rows], experience.terminal[rows])
+
+
+def _screen(points: dict[str, Transitions], walks: int, share: float) -> dict[str, Transitions]:
+    keep = max(1, int(round(share * walks)))
+    return {name: _first_walks(exp, walks, keep) for name, exp in points.items()}
+
+
+def _staged(points: Callable[[dict[str, Any], bool], Transitions], first: list[dict[str, Any]], cfg: BestSettings,
+            run: Callable[[Transitions, dict[str, Any]], float], report: Report
+            ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Screen ``first`` on the screening share, then k x gamma around the winner on all the points."""
+    chosen, tried = _select(first, lambda c: run(points(c, True), c), report)
+    for t in tried:
+        t['points'] = 'screen'
+    second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)]
+    chosen, tried2 = _select(second, lambda c: run(points(c, False), c), report)
+    return chosen, tried + tried2
 
 
 def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], float], report: Report
@@ -94,11 +120,15 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
             continue
         points[kind] = simulated_experience(tracker, world, layout=layout, traces=cfg.traces, steps=cfg.steps,
                                             seed=POINTS_SEED + seed, schemes=cfg.rewards)
+    screened = {kind: _screen(p, cfg.traces, cfg.screen) for kind, p in points.items()}
     select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
                   max_steps=cfg.max_steps)
 
-    def run(c: dict[str, Any]) -> float:
-        policy = plan(points[c['state']][c['rewards']], world, neighbours=c['neighbours'], gamma=c['gamma'])
+    planned: dict[tuple[int, int, float], Policy] = {}
+
+    def run(experience: Transitions, c: dict[str, Any]) -> float:
+        policy = planned[id(experience), c['neighbours'], c['gamma']] = plan(
+            experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
         if not policy.converged:
             return float('inf')
         stats, _ = evaluate_agent('belief', policy=policy, tracker=StateTracker.from_model(model, c['state']), **select)
@@ -106,20 +136,14 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
 
     first = [{'state': s, 'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]}
              for s, r in itertools.product(points, cfg.rewards)]
-    chosen, tried = _select(first, run, show)
-    second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)
-              if (k, g) != (cfg.neighbours[0], cfg.gammas[0])]
-    tried2: list[dict[str, Any]] = []
-    if second:
-        chosen2, tried2 = _select(second, run, show)
-        mean_first = min(t['mean_steps'] for t in tried)
-        if min(t['mean_steps'] for t in tried2) < mean_first:
-            chosen = chosen2
+    chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['state']][c['rewards']],
+                            first, cfg, run, show)
     experience = points[chosen['state']][chosen['rewards']]
-    policy = plan(experience, world, neighbours=chosen['neighbours'], gamma=chosen['gamma'])
+    policy = planned[id(experience), chosen['neighbours'], chosen['gamma']]
     info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],
             'points': 'simulated walks from uniform starts', 'plan_traces': cfg.traces, 'plan_steps': cfg.steps,
-            'selection': {'seed': SELECT_SEED + seed, 'episodes': cfg.select_episodes, 'tried': tried + tried2}}
+            'selection': {'seed': SELECT_SEED + seed, 'episodes': cfg.select_episodes, 'screen': cfg.screen,
+                          'tried': tried}}
     return experience, policy, info
 
 
@@ -134,15 +158,19 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
     cfg = settings or BestSettings()
     points = simulated_experience(None, world, layout=layout, traces=traces, steps=steps, seed=POINTS_SEED + seed + 1,
                                   schemes=cfg.rewards)
+    screened = _screen(points, traces, cfg.screen)
     select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
                   max_steps=cfg.max_steps)
 
-    def run(c: dict[str, Any]) -> float:
-        policy = plan(points[c['rewards']], world, neighbours=c['neighbours'], gamma=c['gamma'])
+    planned: dict[tuple[int, int, float], Policy] = {}
+
+    def run(experience: Transitions, c: dict[str, Any]) -> float:
+        policy = planned[id(experience), c['neighbours'], c['gamma']] = plan(
+            experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
         return float(evaluate_agent('oracle', policy=policy, **select)[0].steps.mean()) if policy.converged else np.inf
 
-    grid = [{'rewards': r, 'neighbours': k, 'gamma': g}
-            for r, k, g in itertools.product(cfg.rewards, cfg.neighbours, cfg.gammas)]
-    chosen, tried = _select(grid, run, report or (lambda line: None))
-    policy = plan(points[chosen['rewards']], world, neighbours=chosen['neighbours'], gamma=chosen['gamma'])
+    first = [{'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]} for r in cfg.rewards]
+    chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['rewards']], first, cfg, run,
+                            report or (lambda line: None))
+    policy = planned[id(points[chosen['rewards']]), chosen['neighbours'], chosen['gamma']]
     return policy, {**chosen, 'selection': tried}

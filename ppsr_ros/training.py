@@ -31,7 +31,7 @@ def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int 
     """Learn a spectral TPSR (``method='spectral'``) or a P-PSR (``'ppsr'``) and plan its policy.
 
     ``protocol``: ``'paper'`` or ``'best'`` (:mod:`ppsr_ros.protocols`), or None for no policy.
-    ``plan_traces``/``plan_steps`` default to the protocol's (5000 x 3 paper; 20000 x 5 best);
+    ``plan_traces``/``plan_steps`` default to the protocol's (5000 x 3 paper; 60000 x 5 best);
     ``neighbours``/``gamma`` are the paper protocol's; ``best`` sets the best protocol's search.
 
     Raises:

@@ -50,8 +50,8 @@ class World:
     state_dim: int
     noop: int | None                                 # an action that changes nothing, or None
     make_rewards: Callable[[str, str], RewardFn]     # (layout, scheme) -> reward function
-    optimal: Callable[..., NDArray[np.int64]]        # (starts, *, layout, max_steps) -> fewest steps (-1: none)
-    lower_bound: Callable[..., NDArray[np.int64]]    # (starts, *, layout) -> a bound no path beats
+    optimal: Callable[..., tuple[NDArray[np.int64], NDArray[np.int64]]]  # (starts, *, layout, max_steps) ->
+    #   (fewest steps, -1: none; a lower bound the search proved, equal where exact)
     layouts: tuple[str, ...] = ('paper',)
     defaults: dict[str, Any] = field(default_factory=dict)  # model sizes: n_basis, n_obs_centres
 
@@ -119,16 +119,11 @@ def _room_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | No
     return room_world.RoomEnv(n, layout=layout, seed=seed, **({} if noise is None else {'noise': noise}))
 
 
-def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200) -> NDArray[np.int64]:
-    from ppsr_ros.optimal import room_optimal_steps
+def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    from ppsr_ros.optimal import room_optimum
 
-    return room_optimal_steps(starts, layout=layout, max_steps=max_steps)
-
-
-def _room_lower(starts: FloatArray, *, layout: str = 'paper') -> NDArray[np.int64]:
-    from ppsr_ros.optimal import room_lower_bound
-
-    return room_lower_bound(starts, layout=layout)
+    return room_optimum(starts, layout=layout, max_steps=max_steps)
 
 
 # -- the pen --------------------------------------------------------------------------------------
@@ -144,14 +139,15 @@ def _pen_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | Non
     return pen_world.PenEnv(n, seed=seed, **({} if noise is None else {'noise': noise}))
 
 
-def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200) -> NDArray[np.int64]:
+def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     from ppsr_ros.optimal import pen_optimal_steps
 
-    return pen_optimal_steps(np.asarray(starts).reshape(-1), max_steps=max_steps)
+    steps = pen_optimal_steps(np.asarray(starts).reshape(-1), max_steps=max_steps)
+    return steps, steps  # exact
 
 
-register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal, _room_lower,
+register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal,
                layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500}))
 register(World('pen', _pen_env, 1.0, 'pen', pen_world.N_ACTIONS, 1, None, _pen_rewards, _pen_optimal,
-               lambda starts, layout='paper': _pen_optimal(starts, layout=layout),
                defaults={'n_basis': 342, 'n_obs_centres': 12}))

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
-from ppsr_ros.model import PsrModel  # noqa: E402
+from ppsr_ros.model import PsrModel, load_model  # noqa: E402
 from ppsr_ros.protocols import BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
@@ -85,9 +85,15 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
     models = []
     for method in ('spectral', 'ppsr'):
         t = time.monotonic()
-        learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout, protocol=None,
-                              sources=[{'bag': bag}])
-        print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
+        kept = out_dir / 'models' / f'{task}_{method}_learned_seed{seed}.npz'
+        if args.reuse_models and kept.exists():
+            learned = load_model(kept)
+            print(f'[{task} seed {seed}] reused the learned {method} model {kept}', flush=True)
+        else:
+            learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout,
+                                  protocol=None, sources=[{'bag': bag}])
+            learned.save(kept, overwrite=True)
+            print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
         for proto in args.protocols:
             t = time.monotonic()
             best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes)
@@ -117,12 +123,16 @@ def main() -> None:
     parser.add_argument('--bag', action='append', required=True, help='TASK=BAG (TASK: paper, swapped or pen)')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--episodes', type=int, default=10000)
-    parser.add_argument('--optimum-starts', type=int, default=500)
+    parser.add_argument('--optimum-starts', type=int, default=1000, help='starts the optimum is searched on (1000)')
     parser.add_argument('--max-steps', type=int, default=100)
     parser.add_argument('--pen-max-steps', type=int, default=30, help='step cap of the pen task (30)')
     parser.add_argument('--dim', type=int, default=5)
-    parser.add_argument('--plan-traces', type=int, default=20000, help='best: simulated walks for the points (20000)')
-    parser.add_argument('--select-episodes', type=int, default=1000, help='best: selection starts (1000)')
+    parser.add_argument('--plan-traces', type=int, default=BestSettings.traces,
+                        help=f'best: simulated walks for the points ({BestSettings.traces})')
+    parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes,
+                        help=f'best: selection starts ({BestSettings.select_episodes})')
+    parser.add_argument('--reuse-models', action='store_true',
+                        help='load the learned (unplanned) models kept in <out>/models/ instead of learning them again')
     parser.add_argument('--protocols', nargs='+', default=['paper', 'best'], choices=['paper', 'best'])
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     args = parser.parse_args()
@@ -158,9 +168,9 @@ def summarise(folder: Path = OUT) -> None:
              'Made by `python scripts/reproduce_paper.py` (see its docstring). Each cell: mean over the training',
              'seeds of the per-seed value, with the spread (min..max). Steps are capped at the step limit (a failure',
              'counts the cap). "x optimum": mean steps over the first starts divided by the optimum\'s mean on the',
-             'same starts; the optimum row is the fewest steps the search found (an upper bound of the true',
-             'optimum) and its admissible lower bound. `best` settings are chosen on selection starts, never on',
-             'the reported ones. What the numbers say: [NOTES.md](NOTES.md).', '']
+             'same starts; the optimum row is the exact fewest steps (`ppsr_ros/optimal.py`), with the share of starts',
+             'where the search proved it and the mean of what it proved elsewhere. `best` settings are chosen on',
+             'selection starts, never on the reported ones. What the numbers say: [NOTES.md](NOTES.md).', '']
     for task, runs in sorted(by_task.items()):
         r0 = runs[0]
         title = 'Pen' if task == 'pen' else f'Room, {task} layout'
@@ -181,7 +191,8 @@ def summarise(folder: Path = OUT) -> None:
             name = a['name'].split(' (')[0] if a['method'] not in ('oracle', 'optimal') else a['name']
             if a['method'] == 'optimal':
                 low = np.mean([r['agents'][i]['lower_bound_mean_steps'] for r in runs])
-                name += f' on {a["starts"]} starts; lower bound {low:.1f}'
+                exact = np.mean([r['agents'][i].get('exact_share', float('nan')) for r in runs])
+                name += f' on {a["starts"]} starts; exact on {100 * exact:.1f} %, proven ≥ {low:.2f}'
             lines.append(f'| {name} | {a.get("protocol", "")} | {settings} | {cell(vals["mean_steps"])} | '
                          f'{cell(vals["success_rate"], True)} | {cell(vals["ratio_to_optimal"])} |')
         lines += ['', 'P-PSR against spectral, paired over the same starts and seeds (mean difference of steps, '

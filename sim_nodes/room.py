@@ -104,13 +104,14 @@ _SEGMENTS = ('north', 'east', 'south_w', 'south_e', 'west', 'obstacle')
 #: goal: mean image colour within this RGB distance of blue (paper V-D)
 GOAL_DISTANCE = 0.2
 #: where goal poses can be, per layout: a position box and a heading arc (centre, half-width) that
-#: hold every goal pose with room to spare (of 2,000,000 uniform poses, the paper layout's goal poses
-#: have y >= 38.7 and headings within 73 deg of north; the swapped layout's x >= 20.2, y <= 6.3,
-#: within 73 deg of south). An admissible bound of the exact optimum (ppsr_ros.optimal) rests on
-#: it; tests/test_optimal.py checks it on sampled goal poses.
+#: hold every goal pose. Of 4,000,000 poses sampled near the goal wall, the paper layout's goal
+#: poses have y >= 38.72 and headings within 73.6 deg of north (the nearest is at 6.28 from the wall,
+#: facing it: the wall must fill ~76 % of the image); the swapped layout's x >= 20.26, y <= 6.28, within
+#: 72.8 deg of south. The box keeps a margin of 0.2 units and the arc 2 deg. An admissible bound of the
+#: exact optimum (ppsr_ros.optimal) rests on it; tests/test_optimal.py checks it on sampled goal poses.
 GOAL_BOUNDS: dict[str, dict[str, tuple[float, float] | float]] = {
-    'paper': {'x': (0.0, 45.0), 'y': (37.5, 45.0), 'heading': np.pi / 2, 'half_width': np.deg2rad(80.0)},
-    'swapped': {'x': (19.0, 45.0), 'y': (0.0, 7.5), 'heading': -np.pi / 2, 'half_width': np.deg2rad(80.0)},
+    'paper': {'x': (0.0, 45.0), 'y': (38.5, 45.0), 'heading': np.pi / 2, 'half_width': np.deg2rad(76.0)},
+    'swapped': {'x': (20.0, 45.0), 'y': (0.0, 6.5), 'heading': -np.pi / 2, 'half_width': np.deg2rad(75.0)},
 }
 
 FloatArray = NDArray[np.float64]

@@ -12,10 +12,13 @@ DDS stays on loopback, on the run's own domain (set by ``make test``; chosen her
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -24,6 +27,9 @@ import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+# solved optimum start sets go to a folder of this run, not the user's cache
+os.environ['PPSR_CACHE_DIR'] = tempfile.mkdtemp(prefix='ppsr-test-cache-')
+atexit.register(shutil.rmtree, os.environ['PPSR_CACHE_DIR'], True)
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
 
-from ppsr_ros.optimal import pen_optimal_steps, room_lower_bound, room_optimal_steps
+from ppsr_ros.optimal import cached_optimum, pen_optimal_steps, room_lower_bound, room_optimal_steps, room_optimum
 from ppsr_ros.worlds import get_world
 from sim_nodes import pen, room
 
@@ -43,9 +44,14 @@ def test_room_optimum_equals_brute_force_near_the_goal(layout: str) -> None:
 @pytest.mark.parametrize('layout', ['paper', 'swapped'])
 def test_goal_poses_lie_inside_the_bound(layout: str) -> None:
     world = room.RoomWorld(layout)
-    poses = world.sample_poses(np.random.default_rng(11), 60_000)
+    rng = np.random.default_rng(11)
+    poses = world.sample_poses(rng, 200_000)
+    # most of them within 9 units of the goal wall, where goal poses are
+    near = rng.random(len(poses)) < 0.8
+    poses[near, 1] = rng.uniform(36.0, 44.5, near.sum()) if layout == 'paper' else rng.uniform(0.5, 9.0, near.sum())
+    poses = poses[world.is_free(poses[:, :2])]
     goal = room.goal_mask(world.render(poses))
-    assert goal.sum() > 300
+    assert goal.sum() > 10_000
     assert (room_lower_bound(poses[goal], layout=layout) == 0).all()
     # and the bound never exceeds what the search finds from ordinary starts
     starts = poses[~goal][:12]
@@ -91,3 +97,35 @@ def test_reaching_the_goal_while_bumping_is_plus_100_and_terminal(scheme: str) -
     images = world.render(moved)
     r, goal = get_world('room').rewards('paper', scheme)(images.reshape(1, -1) / 255.0, moved, bumped, raw=images)
     assert bumped[0] and not goal[0] and r[0] == (-1000.0 if scheme == 'paper' else -10.0)
+
+
+def test_the_optimum_is_cached_per_start_set_and_does_not_depend_on_the_split(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv('PPSR_CACHE_DIR', str(tmp_path))
+    starts = get_world('room').make_env(40, layout='paper', seed=9).poses
+    alone = room_optimum(starts)
+    pooled = cached_optimum('room', starts, workers=2)
+    np.testing.assert_array_equal(pooled, alone)
+    assert (alone[1] <= alone[0]).all() and (alone[1] == alone[0]).mean() >= 0.9
+    files = list((tmp_path / 'optimum').glob('room-paper-*.json'))
+    assert len(files) == 1
+    # the file is what is read back: change it and the change shows; damage it and it is solved again
+    held = json.loads(files[0].read_text())
+    held['steps'][0] += 7
+    files[0].write_text(json.dumps(held))
+    assert cached_optimum('room', starts)[0][0] == alone[0][0] + 7
+    files[0].write_text('{"steps": [1, 2')
+    np.testing.assert_array_equal(cached_optimum('room', starts, workers=1), alone)
+    # another start set is another file
+    cached_optimum('room', starts[:5], workers=1)
+    assert len(list((tmp_path / 'optimum').glob('*.json'))) == 2
+
+
+def test_a_search_given_up_leaves_a_true_interval() -> None:
+    """With a tiny budget the exact searches stop early; what is left still brackets the optimum."""
+    starts = get_world('room').make_env(12, layout='swapped', seed=4).poses
+    exact, proven = room_optimum(starts, layout='swapped')
+    steps, low = room_optimum(starts, layout='swapped', budget=50)
+    ok = proven == exact
+    assert ok.sum() >= 8
+    assert (low[ok] <= exact[ok]).all() and (steps[ok] >= exact[ok]).all()
+    assert (low < steps).any()  # some were given up

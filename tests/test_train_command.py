@@ -154,7 +154,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     p = model.meta['policy']
     assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
     assert p['rewards'] in ('paper', 'scaled') and p['neighbours'] == 4 and p['gamma'] == 0.9
-    assert len(p['selection']['tried']) == 6  # 3 state kinds x 2 reward schemes
+    # 3 state kinds x 2 reward schemes on the screening share, then the fixed k and gamma on all points
+    assert len(p['selection']['tried']) == 7
+    assert [t.get('points') for t in p['selection']['tried']] == ['screen'] * 6 + [None]
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
     for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous')):
