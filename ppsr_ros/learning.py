@@ -176,8 +176,25 @@ class BeliefFilter:
 
     def weights(self, obs: FloatArray) -> FloatArray:
         """Normalised kernel responses of one observation (log space)."""
-        e, total = self._responses(np.asarray(obs, dtype=np.float64).reshape(1, -1))
+        e, total = self._responses(self._observations(obs, 1))
         return e[0] / total[0]
+
+    def _observations(self, obs: FloatArray, n: int) -> FloatArray:
+        """``obs`` as ``(n, D)`` float64, refused before any compiled code reads it.
+
+        Raises:
+            ValueError: for another number of values than ``n`` x the model's ``D``, or a non-finite value.
+        """
+        out = np.asarray(obs, dtype=np.float64)
+        dim = self.obs_centres.shape[1]
+        rows_ok = (out.ndim == 1 and n == 1) or (out.ndim > 1 and out.shape[0] == n
+                                                 and int(np.prod(out.shape[1:])) == dim)
+        if not rows_ok or out.size != n * dim:
+            raise ValueError(f'{n} observation(s) of {dim} values expected, got an array of shape {out.shape}')
+        out = out.reshape(n, dim)
+        if not np.isfinite(out).all():
+            raise ValueError('observation holds a non-finite value')
+        return out
 
     def _responses(self, obs: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Unnormalised kernel responses ``exp(logit - max)`` of each row and their sums."""
@@ -193,7 +210,7 @@ class BeliefFilter:
         a = int(action)
         if not 0 <= a < len(self._ops_flat):
             raise ValueError(f'action out of range 0..{len(self._ops_flat) - 1}: {a}')
-        e, total = self._responses(np.asarray(obs, dtype=np.float64).reshape(1, -1))
+        e, total = self._responses(self._observations(obs, 1))
         out = np.empty_like(self.belief)
         reset = _kernels.filter_one(e[0], total[0], self._ops_flat, a, self.belief, self.beta_inf, self.initial,
                                     self._inf_norm, out)
@@ -208,13 +225,18 @@ class BeliefFilter:
         The same row functions whatever N is (:mod:`ppsr_ros._kernels`: the logits, then numpy's
         elementwise ``exp`` and row sums, then the operator sum, the step and the guard).
         """
+        beliefs = np.ascontiguousarray(beliefs, dtype=np.float64)
+        if beliefs.ndim != 2 or beliefs.shape[1] != self.dim:
+            raise ValueError(f'beliefs of shape (N, {self.dim}) expected, got {beliefs.shape}')
         n = len(beliefs)
-        actions = np.asarray(actions, np.intp)
+        actions = np.asarray(actions)
+        if actions.shape != (n,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f'{n} integer actions expected, got an array of shape {actions.shape} ({actions.dtype})')
+        actions = actions.astype(np.intp)
         if n and (actions.min() < 0 or actions.max() >= len(self._ops_flat)):
             raise ValueError(f'action out of range 0..{len(self._ops_flat) - 1}: {actions.min()}..{actions.max()}')
-        e, totals = self._responses(np.asarray(obs, dtype=np.float64).reshape(n, -1))
-        out, bad = _kernels.filter_rows(e, totals, self._ops_flat, actions,
-                                        np.ascontiguousarray(beliefs, dtype=np.float64), self.beta_inf,
+        e, totals = self._responses(self._observations(obs, n))
+        out, bad = _kernels.filter_rows(e, totals, self._ops_flat, actions, beliefs, self.beta_inf,
                                         self.initial, self._inf_norm)
         self.resets += int(bad.sum())
         return out, bad

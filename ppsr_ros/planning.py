@@ -88,18 +88,28 @@ class _Lookup:
     def q_values(self, beliefs: FloatArray, merged: FloatArray) -> tuple[FloatArray, NDArray[np.intp]]:
         """``(N, A')`` Q values of the queried actions (``-inf`` for one with no transitions), and each row's argmax."""
         return _kernels.q_values(self.index, self.counts, self.kk, self.queried, self.k, merged,
-                                 _rows(beliefs), self.scale, self.limit)
+                                 _rows(beliefs, len(self.scale)), self.scale, self.limit)
 
     def neighbours(self, beliefs: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
         """``(N, A', k)`` merged-point indices and their weights (summing to 1 per seen action)."""
         nn, take = _kernels.neighbours(self.index, self.counts, self.kk, self.queried, self.k,
-                                       _rows(beliefs), self.scale, self.limit)
+                                       _rows(beliefs, len(self.scale)), self.scale, self.limit)
         nn[nn >= len(self.counts)] = 0  # a missing neighbour has weight 0
         return nn, take
 
 
-def _rows(beliefs: FloatArray) -> FloatArray:
-    return np.ascontiguousarray(np.atleast_2d(beliefs), dtype=np.float64)
+def _rows(beliefs: FloatArray, dim: int) -> FloatArray:
+    """``beliefs`` as contiguous ``(N, dim)`` float64, refused before the compiled look-up reads it.
+
+    Raises:
+        ValueError: for another shape, or a NaN (infinities are clipped like any far belief).
+    """
+    rows = np.ascontiguousarray(np.atleast_2d(beliefs), dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != dim:
+        raise ValueError(f'states of shape (N, {dim}) expected, got {np.shape(beliefs)}')
+    if np.isnan(rows).any():
+        raise ValueError('state holds NaN')
+    return rows
 
 
 @dataclass

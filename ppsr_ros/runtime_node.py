@@ -18,6 +18,12 @@ pressures; an observation whose stamp is not the pending action's (stale, out of
 unsolicited: this also absorbs floods); a repeat of one already used. A belief the filter's guard
 had to reset is reported (counted, logged, and the ``Belief`` carries ``value`` NaN for that step).
 
+It never waits forever: an observation that does not come within ``observation_timeout`` of its
+action (images are best effort, so one can be lost) is asked for again by publishing the same
+action (the simulator answers a repeat of its latest action with the same observation, without
+stepping), up to ``observation_retries`` times; then the episode ends as failed. Both are counted
+and reported.
+
 Filtering and the policy look-up run on a worker thread fed by a bounded queue; the executor thread
 only validates and hands over (STYLE item 4).
 """
@@ -56,7 +62,8 @@ class RuntimeNode(Node):
     ``max_steps`` (100), ``start_states`` (flat list, one state per episode in turn; empty = the
     simulator's start policy), ``stop_at_goal`` (true), ``reset_timeout`` (s, 5.0),
     ``wait_for_subscribers`` (start only once ``action`` has this many subscribers, e.g. the simulator
-    and a recorder; 0 = at once).
+    and a recorder; 0 = at once), ``observation_timeout`` (s, 1.0) and ``observation_retries`` (3):
+    how long an action's observation may take before the action is sent again, and how often.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -68,6 +75,8 @@ class RuntimeNode(Node):
         self.declare_parameter('stop_at_goal', True)
         self.declare_parameter('reset_timeout', 5.0)
         self.declare_parameter('wait_for_subscribers', 0)
+        self.declare_parameter('observation_timeout', 1.0)
+        self.declare_parameter('observation_retries', 3)
         path = str(self.get_parameter('model').value)
         if not path:
             raise PpsrError('parameter model (the model file) is required')
@@ -96,6 +105,10 @@ class RuntimeNode(Node):
         self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
         self.reset_timeout = float(self.get_parameter('reset_timeout').value)
         self.wait_for = int(self.get_parameter('wait_for_subscribers').value)
+        self.obs_timeout = float(self.get_parameter('observation_timeout').value)
+        self.obs_retries = int(self.get_parameter('observation_retries').value)
+        if not (np.isfinite(self.obs_timeout) and self.obs_timeout > 0) or self.obs_retries < 0:
+            raise PpsrError('observation_timeout must be a finite number > 0 and observation_retries >= 0')
         self._settle_until: float | None = None
         starts = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
         state_dim = 3 if self.world == 'room' else 1
@@ -117,6 +130,8 @@ class RuntimeNode(Node):
 
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self.diverged = 0
+        self.resent = 0           # actions published again because their observation did not come
+        self.timed_out = 0        # episodes ended as failed after the last retry
         self.done_episodes = 0
         self.actions_sent = 0
         self.done = False
@@ -125,6 +140,9 @@ class RuntimeNode(Node):
         self._episode = 0
         self._step = 0
         self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
+        self._pending_msg: Action | None = None  # that action, to send again
+        self._pending_since = 0.0
+        self._retries_left = 0
         self._reset_sent_ns = 0
         self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
         self._last_action = 0  # the action whose observation the worker filters next
@@ -148,6 +166,30 @@ class RuntimeNode(Node):
             elif self._state == 'resetting' and time.monotonic() - self._reset_at > self.reset_timeout:
                 self.get_logger().warning('reset timed out; retrying', throttle_duration_sec=_THROTTLE_S)
                 self._state = 'waiting'
+            elif (self._state == 'stepping' and self._pending_stamp is not None and self._pending_msg is not None
+                  and time.monotonic() - self._pending_since > self.obs_timeout):
+                self._observation_late()
+
+    def _observation_late(self) -> None:
+        """The pending action's observation did not come in time: ask again, or end the episode as failed."""
+        msg = self._pending_msg
+        assert msg is not None
+        if self._retries_left > 0:
+            self._retries_left -= 1
+            self.resent += 1
+            self._pending_since = time.monotonic()
+            self.get_logger().warning(f'no observation for episode {msg.episode} step {msg.step} within '
+                                      f'{self.obs_timeout} s: action sent again ({self.resent} so far)',
+                                      throttle_duration_sec=_THROTTLE_S)
+            self._action_pub.publish(msg)
+            return
+        self.timed_out += 1
+        self.get_logger().error(f'no observation for episode {msg.episode} step {msg.step} after '
+                                f'{self.obs_retries} retries: episode ended as failed ({self.timed_out} so far)',
+                                throttle_duration_sec=_THROTTLE_S)
+        self._pending_stamp = None
+        self._pending_msg = None
+        self._finish_episode()
 
     def _subscribed(self) -> bool:
         """Whether ``action`` has ``wait_for_subscribers`` subscribers (then a short settle time)."""
@@ -168,6 +210,7 @@ class RuntimeNode(Node):
         self._first_obs = None
         self._reset_answered = False
         self._pending_stamp = None
+        self._pending_msg = None
         self._reset_at = time.monotonic()
         self._reset_sent_ns = self.get_clock().now().nanoseconds
         self._reset.call_async(request).add_done_callback(self._on_reset_done)
@@ -248,6 +291,7 @@ class RuntimeNode(Node):
             if stamp != self._pending_stamp:
                 return self._reject('stamp', f'stamp {stamp} is not the pending action\'s {self._pending_stamp}')
             self._pending_stamp = None  # a repeat of this stamp is now rejected as unsolicited
+            self._pending_msg = None
             self._enqueue(self._step, obs, goal)
         return None
 
@@ -294,6 +338,7 @@ class RuntimeNode(Node):
             msg = Action(episode=episode, step=step + 1, index=index)
             msg.header.stamp = now.to_msg()
             msg.header.frame_id = 'belief_runtime'
+            self._pending_msg, self._pending_since, self._retries_left = msg, time.monotonic(), self.obs_retries
             self._action_pub.publish(msg)  # the action first: it is what the robot waits for
             self._timing.append((started - queued, decided - started, time.perf_counter() - decided))
             self.actions_sent += 1
@@ -306,6 +351,7 @@ class RuntimeNode(Node):
         """Counts for the log when the node stops."""
         out: dict[str, Any] = {'episodes': self.done_episodes, 'actions': self.actions_sent,
                                'rejected': dict(self.rejected), 'diverged': self.diverged,
+                               'resent': self.resent, 'timed_out': self.timed_out,
                                'filter_resets': self.filter.resets}
         if self._timing:
             t = np.asarray(self._timing) * 1e6

@@ -1,8 +1,10 @@
 """The event-driven simulator node shared by the room and the pen (README: Nodes).
 
 The world steps once per accepted action and publishes exactly one observation and one
-ground-truth label for it, both stamped with the action's stamp. Subclasses only say how to build
-the environment and how to turn its observation into a message.
+ground-truth label for it, both stamped with the action's stamp. A repeat of the latest action
+(same episode and step) does not step again: the same observation and label are published once
+more, so an agent whose observation was lost (images are best effort) can ask again. Subclasses
+only say how to build the environment and how to turn its observation into a message.
 """
 
 from __future__ import annotations
@@ -21,6 +23,10 @@ from ppsr_ros.qos import RELIABLE, SENSOR
 __all__ = ['SimNode']
 
 _LOG_THROTTLE_S = 2.0
+
+
+def _same_stamp(stamp: Any, msg: Any) -> bool:
+    return stamp.sec == msg.header.stamp.sec and stamp.nanosec == msg.header.stamp.nanosec
 
 
 class SimNode(Node):
@@ -53,7 +59,8 @@ class SimNode(Node):
         self._start_state = np.asarray(self.get_parameter('start_state').value, dtype=np.float64)
         self._frame_id = str(self.get_parameter('frame_id').value)
         self.env = self.make_env(seed=self._seed, noise=noise)
-        self.counters = {'applied': 0, 'duplicate': 0, 'rejected': 0, 'resets': 0}
+        self.counters = {'applied': 0, 'duplicate': 0, 'republished': 0, 'rejected': 0, 'resets': 0}
+        self._last: tuple[Any, GroundTruth] | None = None  # the latest observation and label, as published
         self.episode = 0
         self.step = 0
 
@@ -82,7 +89,8 @@ class SimNode(Node):
         self.step = 0
 
     def _publish(self, stamp: Any) -> None:
-        self._obs_pub.publish(self.observation_message(stamp))
+        obs = self.observation_message(stamp)
+        self._obs_pub.publish(obs)
         gt = GroundTruth()
         gt.header.stamp = stamp
         gt.header.frame_id = self._frame_id
@@ -91,6 +99,7 @@ class SimNode(Node):
         gt.state = [float(v) for v in self.env.poses[0]]
         gt.collided = bool(self.env.collided[0])
         self._gt_pub.publish(gt)
+        self._last = (obs, gt)
 
     def _reject(self, why: str) -> None:
         self.counters['rejected'] += 1
@@ -101,6 +110,10 @@ class SimNode(Node):
     def _on_action(self, msg: Action) -> None:
         if msg.episode == self.episode and 1 <= msg.step <= self.step:
             self.counters['duplicate'] += 1  # at-least-once delivery, exactly-once stepping
+            if msg.step == self.step and self._last is not None and _same_stamp(msg.header.stamp, self._last[0]):
+                self.counters['republished'] += 1  # the agent asks again for an observation it lost
+                self._obs_pub.publish(self._last[0])
+                self._gt_pub.publish(self._last[1])
             return
         if msg.episode != self.episode:
             self._reject(f'episode {msg.episode}, current episode is {self.episode}')

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import REPO
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.stats import spearmanr
 
@@ -204,3 +206,46 @@ def test_estimators_follow_the_sklearn_contract(room_episodes) -> None:
     assert np.array_equal(model.J_, again.J_)              # seeded: repeatable
     with pytest.raises(ValueError, match='k = 4 needs 9'):
         SpectralPSR(k=4).fit(traces)  # needs 9-step traces
+
+
+def _tiny_filter() -> BeliefFilter:
+    d, n_obs = 3, 4
+    ops = np.tile(np.eye(d), (2, n_obs, 1, 1)) * 0.5
+    return BeliefFilter(ops, np.array([1.0, 0.5, 0.2]), np.array([1.0, 0.0, 0.0]), np.eye(n_obs), 0.5)
+
+
+@pytest.mark.parametrize('obs', [np.zeros(3), np.zeros(0), np.zeros(5), np.zeros((2, 4)), np.array([0, 1, np.nan, 0])])
+def test_the_filter_refuses_observations_of_the_wrong_shape_or_not_finite(obs: np.ndarray) -> None:
+    f = _tiny_filter()
+    with pytest.raises(ValueError, match='observation'):
+        f.update(0, obs)
+    with pytest.raises(ValueError):
+        f.update_batch(np.tile(f.initial, (2, 1)), np.array([0, 1]), np.stack([obs, obs]) if obs.ndim == 1 else obs[:1])
+    assert f.resets == 0 and np.array_equal(f.belief, f.initial)  # nothing was read or changed
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(0, 4), d=st.integers(1, 5), m=st.integers(0, 6), act=st.integers(-2, 3),
+       fill=st.sampled_from([0.0, 1.0, -1e300, 1e300, np.inf, np.nan]))
+def test_the_filter_and_look_up_refuse_or_answer_any_shape(n: int, d: int, m: int, act: int, fill: float) -> None:
+    """Any shape, value and action: a ValueError, or finite beliefs of the right shape -- never a read past the end."""
+    from ppsr_ros.planning import Transitions, value_iteration
+
+    f = _tiny_filter()
+    try:
+        out, bad = f.update_batch(np.full((n, d), 0.3), np.full(n, act), np.full((n, m), fill))
+    except ValueError:
+        pass
+    else:
+        assert d == 3 and m == 4 and (n == 0 or (0 <= act < 2 and np.isfinite(fill)))  # no values: nothing to refuse
+        assert out.shape == (n, 3) and np.isfinite(out).all() and bad.shape == (n,)
+    rng = np.random.default_rng(0)
+    exp = Transitions(rng.normal(size=(40, 3)), rng.integers(0, 2, 40), rng.normal(size=40), rng.normal(size=(40, 3)),
+                      np.zeros(40, bool))
+    policy = value_iteration(exp, n_actions=2, neighbours=3, gamma=0.5)
+    try:
+        actions, values = policy.act(np.full((n, d), fill))
+    except ValueError:
+        assert d != 3 or (np.isnan(fill) and n > 0)
+    else:
+        assert d == 3 and (n == 0 or not np.isnan(fill)) and actions.shape == (n,) and set(actions.tolist()) <= {0, 1}

@@ -50,11 +50,12 @@ def _collector(executor, ns: str):
                                               'belief': (Belief, f'{ns}/belief', RELIABLE)})
 
 
-def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: int) -> list[str]:
+def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: int, **params: object) -> list[str]:
     flat = ', '.join(repr(float(v)) for v in starts.ravel())
+    extra = [x for k, v in params.items() for x in ('-p', f'{k}:={v}')]
     return ['--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={model_path}', '-p', f'episodes:={len(starts)}',
             '-p', f'max_steps:={MAX_STEPS}', '-p', f'start_states:=[{flat}]',
-            '-p', f'wait_for_subscribers:={subscribers}']
+            '-p', f'wait_for_subscribers:={subscribers}', *extra]
 
 
 def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, processes) -> None:
@@ -106,7 +107,9 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
         return response
 
     node.create_service(Reset, f'{ns}/reset', on_reset)
-    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, np.array([[22.5, 30.0, 1.0]]), 1))
+    # no retry within the test: it holds the pending action's answer back on purpose
+    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, np.array([[22.5, 30.0, 1.0]]), 1,
+                                                               observation_timeout=600.0))
     assert spin_until(executor, lambda: reset_count[0] >= 1 and image_pub.get_subscription_count() > 0,
                       timeout=30.0), processes.log(runtime)
 
@@ -146,3 +149,56 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     # the flood is partly dropped by the sensor-data QoS (keep last 5) before it reaches the node;
     # every one that does arrive is rejected
     assert rejected['encoding'] >= 2 and rejected['size'] >= 1 and rejected['stamp'] >= 2, rejected
+
+
+def test_a_lost_observation_is_asked_for_again_then_the_episode_ends(model_path: Path, executor, processes) -> None:
+    """A simulator that answers the reset but never a step: the runtime sends the same action again
+    (same episode, step and stamp) ``observation_retries`` times, then ends the episode as failed and
+    goes on with the next -- it never waits forever."""
+    import json
+
+    from ppsr_msgs.msg import Action
+    from ppsr_msgs.srv import Reset
+    from sensor_msgs.msg import Image
+
+    from ppsr_ros.node_util import time_from_ns
+    from ppsr_ros.qos import RELIABLE, SENSOR
+
+    ns = '/runtime_lost'
+    node, _ = _collector(executor, ns)
+    image_pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
+    actions: list = []
+    node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
+    resets = [0]
+    first = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
+
+    def on_reset(request, response):  # noqa: ANN001, ANN202
+        resets[0] += 1
+        response.success, response.episode = True, resets[0]
+        return response
+
+    node.create_service(Reset, f'{ns}/reset', on_reset)
+    starts = np.array([[22.5, 30.0, 1.0]] * 2)
+    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 1, observation_timeout=0.3,
+                                                               observation_retries=2))
+    sent = 0
+    while sent < 2:  # answer each reset with its first image only
+        assert spin_until(executor, lambda s=sent: resets[0] > s and image_pub.get_subscription_count() > 0,
+                          timeout=30.0), processes.log(runtime)
+        msg = Image(height=10, width=10, encoding='rgb8', step=30, data=first)
+        msg.header.stamp = time_from_ns(node.get_clock().now().nanoseconds)
+        sent += 1
+        want = 3 * sent  # the action and its two repeats
+        while not spin_until(executor, lambda w=want: len(actions) >= w, timeout=1.0):
+            assert runtime.poll() is None, processes.log(runtime)
+            image_pub.publish(msg)  # best effort: send the first image until the first action shows
+    assert spin_until(executor, lambda: runtime.poll() is not None, timeout=30.0), processes.log(runtime)
+    assert runtime.returncode == 0, processes.log(runtime)
+    for episode in (1, 2):
+        mine = [a for a in actions if a.episode == episode]
+        assert len(mine) == 3, [(a.episode, a.step) for a in actions]
+        assert {(a.step, a.index, a.header.stamp.sec, a.header.stamp.nanosec) for a in mine} == {
+            (mine[0].step, mine[0].index, mine[0].header.stamp.sec, mine[0].header.stamp.nanosec)}
+    log = processes.log(runtime)
+    report = json.loads(log[log.index('belief_runtime stopped: '):].split(': ', 1)[1].splitlines()[0])
+    assert (report['episodes'], report['resent'], report['timed_out']) == (2, 4, 2), report

@@ -113,13 +113,27 @@ def test_sim_rejects_bad_actions_and_keeps_serving(executor, processes) -> None:
     spin_until(executor, lambda: False, timeout=1.0)
     assert len(got['gt']) == n_gt                          # nothing published for them
     send(1, 1, 4, 200)      # a good one: forward
-    send(1, 1, 4, 201)      # its duplicate: ignored
+    send(1, 1, 4, 201)      # its duplicate with another stamp: ignored
     assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1, timeout=5.0)
     spin_until(executor, lambda: False, timeout=0.5)
     assert len(got['gt']) == n_gt + 1
     g = got['gt'][-1]
     assert (g.episode, g.step, _stamp(g)) == (1, 1, 200)
     assert np.allclose(g.state, [20.0, 11.0, np.pi / 2])  # the world moved exactly once, from the given pose
+    # the same action again (same stamp): its observation once more, the world not stepped (images are best
+    # effort, so ask until two have come)
+    repeats = 0
+    while len([m for m in got['obs'] if _stamp(m) == 200]) < 2 and repeats < 5:
+        send(1, 1, 4, 200)
+        repeats += 1
+        spin_until(executor, lambda r=repeats: len(got['gt']) >= n_gt + 1 + r and
+                   len([m for m in got['obs'] if _stamp(m) == 200]) >= 2, timeout=3.0)
+    assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1 + repeats, timeout=5.0)
+    for again in got['gt'][n_gt + 1:]:
+        assert (again.episode, again.step, _stamp(again)) == (1, 1, 200) and list(again.state) == list(g.state)
+    images = [bytes(m.data) for m in got['obs'] if _stamp(m) == 200]
+    assert len(images) >= 2
+    assert images[0] == images[1]  # the very same image (its noise included), not a new one
     bad = Reset.Request(state=[22.5, 22.5, 0.0])            # inside the obstacle
     future = reset.call_async(bad)
     assert spin_until(executor, future.done, timeout=10.0)
