@@ -1,10 +1,11 @@
 """Closed-loop evaluation time: 10,000 episodes of one learned agent, vectorised (no ROS in the loop).
 
-    python benchmarks/evaluation_time.py [--episodes 10000] [--max-steps 100] [--repeats 3]
+    python benchmarks/evaluation_time.py [--episodes 10000] [--max-steps 100] [--repeats 3] [--model MODEL]
 
 The agent is a P-PSR model (d = 5, 2000 basis functions, 500 centres) trained on the paper-layout
-sample bag. Floor, in the same run: the simulator alone (10,000 rooms stepped and rendered for the
-same number of steps by random actions), which any closed-loop evaluation has to pay.
+sample bag (or ``--model``), on the state its policy was planned on. Floor, in the same run: the
+simulator alone (10,000 rooms stepped and rendered for the same number of steps by random actions),
+which any closed-loop evaluation has to pay.
 """
 
 from __future__ import annotations
@@ -32,11 +33,11 @@ def main() -> None:
     parser.add_argument('--max-steps', type=int, default=100)
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--model', default='')
     args = parser.parse_args()
     episodes = 300 if args.quick else args.episodes
     with tempfile.TemporaryDirectory() as d:
-        path = str(Path(d) / 'm.npz')
-        bench_model(Path(path), quick=args.quick)
+        path = args.model or str(bench_model(Path(d) / 'm.npz', quick=args.quick))
         model = load_model(path)
     common = dict(world='room', layout='paper', episodes=episodes, seed=0, max_steps=args.max_steps)
     repeats = 1 if args.quick else args.repeats
@@ -44,7 +45,7 @@ def main() -> None:
     for _ in range(repeats):
         stages: dict[str, float] = {}
         t = time.perf_counter()
-        stats, _ = evaluate_agent('belief', policy=model.policy(), filt=model.make_filter(), timings=stages,
+        stats, _ = evaluate_agent('belief', policy=model.policy(), tracker=model.make_tracker(), timings=stages,
                                   **common)
         runs.append(time.perf_counter() - t)
         all_stages.append(stages)
@@ -55,7 +56,8 @@ def main() -> None:
     stages = all_stages[runs.index(sorted(runs)[len(runs) // 2])]  # those of the median run
     steps = int(stats.steps.sum())
     write('evaluation_time', [{
-        'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (cap {args.max_steps} steps)',
+        'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (state {model.state_kind}, '
+                  f'{len(model.policy().actions)} belief points, cap {args.max_steps} steps)',
         'unit': 's', 'median': agent_s, 'spread': [min(runs), max(runs)], 'runs': runs, 'agent_steps': steps,
         'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',

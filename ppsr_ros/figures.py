@@ -30,18 +30,23 @@ def _colours(world: str, traces: Any, step: int) -> dict[str, Any]:
 
 
 def bars(result: dict[str, Any], folder: Path) -> Path:
-    """Fig. 5-style bars: mean steps to the goal per agent, success rate annotated."""
+    """Fig. 5-style bars: mean steps to the goal per agent, success rate and ratio to the optimum annotated."""
     folder.mkdir(parents=True, exist_ok=True)
     agents = result['agents']
-    colours = {'random': 'tab:blue', 'oracle': 'tab:gray', 'spectral': 'tab:orange', 'ppsr': 'tab:green'}
+    colours = {'optimal': 'tab:purple', 'random': 'tab:blue', 'oracle': 'tab:gray', 'spectral': 'tab:orange',
+               'ppsr': 'tab:green'}
     fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(agents)), 4))
     xs = range(len(agents))
     ax.bar(xs, [a['mean_steps'] for a in agents], color=[colours.get(a['method'], 'k') for a in agents])
     for x, a in zip(xs, agents, strict=True):
-        ax.text(x, a['mean_steps'], f'{a["success_rate"]:.0%}', ha='center', va='bottom', fontsize=8)
+        ratio = a.get('ratio_to_optimal')
+        label = f'{a["success_rate"]:.0%}' + (f'\n{ratio:.2f}x' if ratio is not None else '')
+        ax.text(x, a['mean_steps'], label, ha='center', va='bottom', fontsize=8)
+    ax.set_ylim(0, 1.25 * max(a['mean_steps'] for a in agents))
     ax.set_xticks(list(xs), [a['name'] for a in agents], rotation=30, ha='right', fontsize=8)
     ax.set_ylabel(f'mean steps to goal (cap {result["max_steps"]})')
-    ax.set_title(f'{result["world"]} ({result["layout"]}), {result["episodes"]} episodes; labels: success rate')
+    ax.set_title(f'{result["world"]} ({result["layout"]}), {result["episodes"]} episodes; '
+                 f'labels: success rate, x optimum', fontsize=9)
     fig.tight_layout()
     out = folder / f'steps_{result["world"]}_{result["layout"]}.png'
     fig.savefig(out, dpi=110)

@@ -216,6 +216,18 @@ def summarise(folder: Path = OUT) -> None:
                 hd_s = '—' if hd[0] is None else f'{np.mean(hd):.2f}'
                 lines.append(f'| {method} | {kind} | {pos:.2f} | {hd_s} |')
         lines.append('')
+    from ppsr_ros.figures import bars
+
+    for task, runs in sorted(by_task.items()):  # one figure per task: each agent's means over the seeds
+        r0 = runs[0]
+        agents = [{'name': a['name'].split(' (')[0] if a['method'] in ('ppsr', 'spectral') else a['name'],
+                   'method': a['method'],
+                   **{m: float(np.mean([r['agents'][i][m] for r in runs]))
+                      for m in ('mean_steps', 'success_rate', 'ratio_to_optimal')}}
+                  for i, a in enumerate(r0['agents'])]
+        figure = bars({'agents': agents, 'world': r0['world'], 'layout': r0['layout'],
+                       'episodes': r0['episodes'], 'max_steps': r0['max_steps']}, folder)
+        lines += [f'![{task}]({figure.name})', '']
     (folder / 'README.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {folder / "README.md"}')
 
