@@ -77,6 +77,18 @@ def belief_quality(model: PsrModel, layout: str, seed: int) -> dict[str, dict[st
     return out
 
 
+def _same_plan(model: PsrModel, proto: str, best: BestSettings) -> bool:
+    """Whether a kept planned model was planned with this run's protocol and budget."""
+    p = model.meta.get('policy') or {}
+    if p.get('protocol') != proto:
+        return False
+    if proto == 'paper':
+        return True
+    sel = p.get('selection') or {}
+    return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
+        and sel.get('screen') == best.screen
+
+
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
     layout = 'paper' if task == 'pen' else task
     world = 'pen' if task == 'pen' else 'room'
@@ -97,11 +109,17 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
         for proto in args.protocols:
             t = time.monotonic()
             best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes)
-            model = plan_model(copy.deepcopy(learned), traces, protocol=proto, seed=seed, best=best)
             name = f'{method}_{proto}_seed{seed}'
-            model.save(out_dir / 'models' / f'{task}_{name}.npz', overwrite=True)
+            planned = out_dir / 'models' / f'{task}_{name}.npz'
+            if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best):
+                model = load_model(planned)
+                how = 'reused'
+            else:
+                model = plan_model(copy.deepcopy(learned), traces, protocol=proto, seed=seed, best=best)
+                model.save(planned, overwrite=True)
+                how = 'planned'
             p = model.meta['policy']
-            print(f'[{task} seed {seed}] planned {method} {proto} in {time.monotonic() - t:.1f} s: state {p["state"]}, '
+            print(f'[{task} seed {seed}] {how} {method} {proto} in {time.monotonic() - t:.1f} s: state {p["state"]}, '
                   f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}', flush=True)
             models.append((name, model))
     cap = args.pen_max_steps if task == 'pen' else args.max_steps
@@ -132,7 +150,8 @@ def main() -> None:
     parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes,
                         help=f'best: selection starts ({BestSettings.select_episodes})')
     parser.add_argument('--reuse-models', action='store_true',
-                        help='load the learned (unplanned) models kept in <out>/models/ instead of learning them again')
+                        help='load the models kept in <out>/models/ (learned; planned with the same protocol and '
+                             'budget) instead of making them again')
     parser.add_argument('--protocols', nargs='+', default=['paper', 'best'], choices=['paper', 'best'])
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     args = parser.parse_args()

@@ -28,7 +28,7 @@ def test_tiny_demo_writes_the_report(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     report = (out / 'README.md').read_text()
-    for row in ('| optimal (fewest steps found) |', '| random |', '| oracle (true pose, paper) |',
+    for row in ('| optimal (exact fewest steps) |', '| random |', '| oracle (true pose, paper) |',
                 '| oracle (true pose, best) |', '| spectral d=5 paper (spectral_paper) |',
                 '| ppsr d=5 best (ppsr_best) |'):
         assert row in report, row

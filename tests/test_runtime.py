@@ -73,7 +73,11 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
     assert len(episodes) == len(starts)
     world = RoomWorld()
     for i, e in enumerate(episodes):
-        live = [a.index for a in sorted((a for a in got['action'] if a.episode == e), key=lambda a: a.step)]
+        mine = [a for a in got['action'] if a.episode == e]
+        # an action sent again (its observation was late) is the same action: same step, index and stamp
+        by_step = {a.step: (a.index, a.header.stamp.sec, a.header.stamp.nanosec) for a in mine}
+        assert len({(a.step, a.index, a.header.stamp.sec, a.header.stamp.nanosec) for a in mine}) == len(by_step)
+        live = [by_step[s][0] for s in sorted(by_step)]
         expected = [int(a) for a in offline[i] if a >= 0]
         assert live == expected, (i, live, expected)
         last = max((g for g in got['gt'] if g.episode == e), key=lambda g: g.step)

@@ -76,7 +76,11 @@ def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor
     episodes = sorted({a.episode for a in actions})
     assert len(episodes) == len(starts)
     for i, e in enumerate(episodes):
-        live = [a.index for a in sorted((a for a in actions if a.episode == e), key=lambda a: a.step)]
+        mine = [a for a in actions if a.episode == e]
+        # an action sent again (its observation was late) is the same action: same step, index and stamp
+        by_step = {a.step: (a.index, a.header.stamp.sec, a.header.stamp.nanosec) for a in mine}
+        assert len({(a.step, a.index, a.header.stamp.sec, a.header.stamp.nanosec) for a in mine}) == len(by_step)
+        live = [by_step[s][0] for s in sorted(by_step)]
         expected = [int(a) for a in offline[i] if a >= 0]
         # the pen's goal is judged on the true angle, which the runtime cannot see: it acts on for
         # its max_steps, so the offline episode is a prefix of the live one
