@@ -260,8 +260,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     models = [(Path(p).stem, load_model(p)) for p in args.models]
 
     def show(row: dict[str, object]) -> None:
-        extra = (f'  (lower bound {row["lower_bound_mean_steps"]:.1f}, on the first {row["starts"]} starts)'
-                 if row['method'] == 'optimal' else '')
+        extra = (f'  (on the first {row["starts"]} starts; proven exact on {row["exact_share"]:.1%} of them, '
+                 f'proven mean >= {row["lower_bound_mean_steps"]:.2f})' if row['method'] == 'optimal' else '')
         print(f'{row["name"]:44s} mean {row["mean_steps"]:6.1f}  median {row["median_steps"]:5.1f}  '
               f'success {row["success_rate"]:6.1%}  x optimum {row["ratio_to_optimal"]:5.2f}  '
               f'reward {row["mean_reward"]:9.1f}{extra}', flush=True)

@@ -249,7 +249,9 @@ def optimal_row(world: str, *, layout: str, episodes: int, seed: int, max_steps:
     row = {'name': 'optimal (exact fewest steps)', 'method': 'optimal', 'dims': [],
            'mean_steps': float(steps.mean()), 'median_steps': float(np.median(steps)),
            'success_rate': float(ok.mean()), 'mean_reward': float('nan'), 'starts': n, 'ratio_to_optimal': 1.0,
-           'lower_bound_mean_steps': float(lower.mean()), 'exact_share': float((ok & (proven == best)).mean())}
+           'lower_bound_mean_steps': float(lower.mean()),
+           # exact: the optimum proven, or proven to need more than max_steps
+           'exact_share': float(((ok & (proven == best)) | (~ok & (proven > max_steps))).mean())}
     return row, steps
 
 

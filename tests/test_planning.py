@@ -125,6 +125,7 @@ def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_pat
     assert methods == ['optimal', 'random', 'oracle', 'ppsr', 'ppsr']
     optimal = result['agents'][0]
     assert optimal['lower_bound_mean_steps'] <= optimal['mean_steps'] and optimal['starts'] == 150
+    assert optimal['exact_share'] >= 0.95 and 'proven exact on' in done.stdout
     assert optimal['success_rate'] >= max(a['success_rate'] for a in result['agents'])  # no agent reaches more
     assert all(a['ratio_to_optimal'] >= 1.0 for a in result['agents'][1:])
     selection = result['subset_selection'][small_room_model.stem]
