@@ -8,7 +8,7 @@ import pytest
 from sim_nodes.pen import PenEnv, PenWorld
 
 DEG = np.pi / 180.0
-# The design's table (sim_nodes/pen.py docstring, README): push i rotates by ROT[i] degrees and
+# The push table (sim_nodes/pen.py docstring, README): push i rotates by ROT[i] degrees and
 # acts while |angle| <= REACH[i] degrees.
 ROT = [-5, 5, -15, 15, -30, 30]
 REACH = [90, 90, 60, 60, 20, 20]

@@ -112,7 +112,7 @@ def test_oracle_beats_random_in_the_closed_loop() -> None:
     assert ((orc.steps == 60) | orc.success).all() and (orc.steps[orc.success] <= 60).all()
 
 
-def test_evaluate_command_writes_the_design_json(small_room_model: Path, tmp_path: Path) -> None:
+def test_evaluate_command_writes_the_json_report(small_room_model: Path, tmp_path: Path) -> None:
     out = tmp_path / 'eval.json'
     done = subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'evaluate', str(small_room_model), '--episodes', '150',
                            '--max-steps', '30', '--subsets', '--json', str(out), '--figures', str(tmp_path / 'fig')],

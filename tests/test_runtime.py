@@ -89,28 +89,39 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
     assert '"rejected": {"encoding": 0, "size": 0' in processes.log(runtime)
 
 
-def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, processes) -> None:
+def _fake_sim(executor, ns: str):  # noqa: ANN202
+    """A simulator that answers ``reset`` and never a step: only the test's images reach the runtime.
+
+    Returns the probe node, what it collects, its image publisher, the actions it heard and the reset count.
+    """
     from ppsr_msgs.msg import Action
     from ppsr_msgs.srv import Reset
     from sensor_msgs.msg import Image
 
-    from ppsr_ros.node_util import time_from_ns
     from ppsr_ros.qos import RELIABLE, SENSOR
 
-    ns = '/runtime_bad'
     node, got = _collector(executor, ns)
     image_pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
     actions: list = []
     node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
-    # a fake simulator that never answers steps: only the test's messages reach the runtime
-    reset_count = [0]
+    resets = [0]
 
     def on_reset(request, response):  # noqa: ANN001, ANN202
-        reset_count[0] += 1
-        response.success, response.episode = True, reset_count[0]
+        resets[0] += 1
+        response.success, response.episode = True, resets[0]
         return response
 
     node.create_service(Reset, f'{ns}/reset', on_reset)
+    return node, got, image_pub, actions, resets
+
+
+def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, processes) -> None:
+    from sensor_msgs.msg import Image
+
+    from ppsr_ros.node_util import time_from_ns
+
+    ns = '/runtime_bad'
+    node, got, image_pub, actions, reset_count = _fake_sim(executor, ns)
     # no retry within the test: it holds the pending action's answer back on purpose
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, np.array([[22.5, 30.0, 1.0]]), 1,
                                                                observation_timeout=600.0))
@@ -161,27 +172,13 @@ def test_a_lost_observation_is_asked_for_again_then_the_episode_ends(model_path:
     goes on with the next -- it never waits forever."""
     import json
 
-    from ppsr_msgs.msg import Action
-    from ppsr_msgs.srv import Reset
     from sensor_msgs.msg import Image
 
     from ppsr_ros.node_util import time_from_ns
-    from ppsr_ros.qos import RELIABLE, SENSOR
 
     ns = '/runtime_lost'
-    node, _ = _collector(executor, ns)
-    image_pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
-    actions: list = []
-    node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
-    resets = [0]
+    node, _, image_pub, actions, resets = _fake_sim(executor, ns)
     first = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
-
-    def on_reset(request, response):  # noqa: ANN001, ANN202
-        resets[0] += 1
-        response.success, response.episode = True, resets[0]
-        return response
-
-    node.create_service(Reset, f'{ns}/reset', on_reset)
     starts = np.array([[22.5, 30.0, 1.0]] * 2)
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 1, observation_timeout=0.3,
                                                                observation_retries=2))
