@@ -1,12 +1,17 @@
-"""``ppsr``: the command-line tool (record, train, info, recover).
+"""``ppsr``: the command-line tool (record, train, evaluate, info, recover).
 
-Every command exits non-zero with a one-line reason on bad arguments or unreadable input.
+Every command exits with a one-line reason on bad input: status 2 for a bad argument or path
+(:class:`~ppsr_ros.errors.UsageError`), 1 for bad data (a damaged bag or model). Any other failure is
+a bug: it is printed as one ``internal error:`` line (status 70) unless ``ppsr --debug`` asks for
+the traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -16,9 +21,74 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from ppsr_ros.errors import PpsrError
+from ppsr_ros import __version__
+from ppsr_ros.errors import PpsrError, UsageError, one_line
 
-__all__ = ['main']
+__all__ = ['build_parser', 'main']
+
+#: exit status of a failure that is not bad input (a bug), as in sysexits.h
+EX_SOFTWARE = 70
+
+
+# -- argument values --------------------------------------------------------------------------------
+def _integer(low: int, high: int | None = None) -> argparse._TypeFunc:  # type: ignore[name-defined]
+    """An argparse type: an integer in ``[low, high]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(
+                f'must be {">= " + str(low) if high is None else f"in {low}..{high}"}, got {value}')
+        return value
+    return parse
+
+
+def _number(low: float = -math.inf, high: float = math.inf, *, open_low: bool = False,
+            open_high: bool = False) -> argparse._TypeFunc:  # type: ignore[name-defined]
+    """An argparse type: a finite float in the interval (ends open or closed)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        inside = (value > low if open_low else value >= low) and (value < high if open_high else value <= high)
+        if not math.isfinite(value) or not inside:
+            interval = f'{"(" if open_low else "["}{low:g}, {high:g}{")" if open_high else "]"}'
+            raise argparse.ArgumentTypeError(f'must be a finite number in {interval}, got {text}')
+        return value
+    return parse
+
+
+_NAMESPACE = re.compile(r'(/[A-Za-z_][A-Za-z0-9_]*)+')
+
+
+def _namespace(text: str) -> str:
+    if text and not _NAMESPACE.fullmatch(text):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a ROS namespace (e.g. /room or /robot_1/room)')
+    return text
+
+
+def _check_output(path: Path, what: str) -> None:
+    """Refuse an output path that cannot be created: a parent that is a regular file."""
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f'{what} {path}: {parent} is a file, not a folder')
+            return
+
+
+SEED = _integer(0, 2**32 - 1)
+COUNT = _integer(1)   # a size or count that must be positive
+COUNT0 = _integer(0)  # one where 0 means 'the default' or 'none'
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (raised, printed by :func:`main`)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f'{self.prog}: {message}')
 
 
 def _progress(done: int, total: int, started: float, label: str) -> None:
@@ -53,12 +123,13 @@ def cmd_record(args: argparse.Namespace) -> int:
     """Start sim + recorder + explorer as real nodes and record ``--traces`` episodes."""
     out = Path(args.out)
     if out.exists():
-        raise PpsrError(f'{out}: exists; refusing to overwrite a bag')
-    if args.traces < 1 or args.steps < 1:
-        raise PpsrError('--traces and --steps must be >= 1')
+        raise UsageError(f'{out}: exists; refusing to overwrite a bag')
+    _check_output(out, '--out')
     partial = out.with_name(out.name + '.partial')
     if partial.exists():
-        raise PpsrError(f'{partial}: a partial recording is in the way; remove it first')
+        raise UsageError(f'{partial}: a partial recording is in the way; remove it first')
+    if args.log_dir:
+        _check_output(Path(args.log_dir) / 'x', '--log-dir')
     out.parent.mkdir(parents=True, exist_ok=True)
     namespace = args.namespace or f'/{args.world}'
     sim_params: dict[str, object] = {'seed': args.seed}
@@ -95,9 +166,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         start('sim', _node_cmd(sim_module, namespace, sim_params))
+        custom = {'world': args.world, 'layout': args.layout if args.world == 'room' else '', 'seed': args.seed,
+                  'episodes': args.traces, 'steps': args.steps}
         start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
             'output': str(partial), 'file_stem': out.name, 'topics': topics, 'max_file_bytes': args.split_bytes,
-            'max_file_seconds': args.split_seconds}))
+            'max_file_seconds': args.split_seconds,
+            'custom_data': '[' + ', '.join(f"'{k}={v}'" for k, v in custom.items()) + ']'}))
         explorer = start('explorer', _node_cmd('sim_nodes.explorer_node', namespace, {
             'episodes': args.traces, 'steps': args.steps, 'seed': args.seed + 1,
             'wait_for_subscribers': 1, 'observation_topic': obs_topic, 'progress': 'true',
@@ -142,10 +216,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         print(f'error: nodes failed {failed}; the recording so far is in {partial}; logs in {log_dir}',
               file=sys.stderr)
         return 1
-    from ppsr_ros.bagio import bag_info, set_custom_data
+    from ppsr_ros.bagio import bag_info
 
-    set_custom_data(partial, {'world': args.world, 'layout': args.layout if args.world == 'room' else '',
-                              'seed': str(args.seed), 'episodes': str(args.traces), 'steps': str(args.steps)})
     partial.rename(out)
     shutil.rmtree(log_dir, ignore_errors=True)
 
@@ -158,17 +230,9 @@ def cmd_record(args: argparse.Namespace) -> int:
 # -- train ----------------------------------------------------------------------------------------
 def _detect_world(paths: list[Path]) -> str:
     from ppsr_ros.bagio import bag_info
-    from ppsr_ros.traces import WORLD_TOPICS
+    from ppsr_ros.traces import world_of_bag
 
-    worlds = set()
-    for p in paths:
-        info = bag_info(p)
-        world = info.custom.get('world') or next(
-            (w for w, (topic, _) in WORLD_TOPICS.items() if any(t.endswith('/' + topic) for t in info.topics)), None)
-        if world is None:
-            raise PpsrError(f'{p}: no observation topic of a known world; the bag has: '
-                            f'{", ".join(sorted(info.topics)) or "no topics"}')
-        worlds.add(world)
+    worlds = {world_of_bag(bag_info(p)) for p in paths}
     if len(worlds) != 1:
         raise PpsrError(f'the bags are of different worlds: {sorted(worlds)}')
     return worlds.pop()
@@ -190,7 +254,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     started = time.monotonic()
     out = Path(args.out if args.out.endswith('.npz') else args.out + '.npz')
     if out.exists() and not args.force:
-        raise PpsrError(f'{out}: exists; refusing to overwrite (use --force)')
+        raise UsageError(f'{out}: exists; refusing to overwrite (use --force)')
+    if out.is_dir():
+        raise UsageError(f'--out {out}: is a folder')
+    _check_output(out, '--out')
     paths = [Path(b) for b in args.bags]
     world = args.world or _detect_world(paths)
     layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
@@ -257,6 +324,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from ppsr_ros.evaluation import run_evaluation
     from ppsr_ros.model import load_model
 
+    for option in ('json', 'figures'):
+        if getattr(args, option):
+            _check_output(Path(getattr(args, option)), f'--{option}')
     models = [(Path(p).stem, load_model(p)) for p in args.models]
 
     def show(row: dict[str, object]) -> None:
@@ -266,8 +336,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f'success {row["success_rate"]:6.1%}  x optimum {row["ratio_to_optimal"]:5.2f}  '
               f'reward {row["mean_reward"]:9.1f}{extra}', flush=True)
 
-    if args.episodes < 1 or args.max_steps < 1 or args.optimum_starts < 1:
-        raise PpsrError('--episodes, --max-steps and --optimum-starts must be >= 1')
     result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
                             layout=args.layout, subsets=args.subsets, optimum_starts=args.optimum_starts,
                             report=show)
@@ -288,21 +356,24 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 # -- info / recover ---------------------------------------------------------------------------------
 def cmd_info(args: argparse.Namespace) -> int:
-    """Describe a bag (topics, counts, duration)."""
-    from ppsr_ros.bagio import bag_info
+    """Describe a bag (topics, counts, duration) after checking it through, or a model file."""
+    from ppsr_ros.bagio import check_bag
 
     path = Path(args.path)
     if not path.exists():
         raise PpsrError(f'{path}: no such bag or model')
     if path.is_file():
         return _model_info(path)
-    info = bag_info(path)
+    info = check_bag(path)
     print(f'bag:       {info.path}')
     print(f'files:     {", ".join(info.files)}')
     print(f'duration:  {info.duration_s:.3f} s')
     print(f'messages:  {info.message_count}')
     for t in info.topics.values():
         print(f'  {t.name:40s} {t.type:36s} {t.count:8d}')
+    if info.custom:
+        print('recorded:  ' + ', '.join(f'{k} {v}' for k, v in sorted(info.custom.items())))
+    print('checked:   every record and chunk checksum, counts as in metadata.yaml')
     return 0
 
 
@@ -337,29 +408,41 @@ def _model_info(path: Path) -> int:
 def cmd_recover(args: argparse.Namespace) -> int:
     """Rebuild ``metadata.yaml`` (and MCAP indexes) of a bag whose recorder was killed."""
     from ppsr_ros.bagio import recover_bag
+    from ppsr_ros.traces import world_of_bag
 
     info = recover_bag(args.path)
     print(f'recovered {info.path}: {info.message_count} messages on {len(info.topics)} topics')
+    kept = {k: v for k, v in info.custom.items() if k != 'writer'}
+    if kept:
+        print('custom data (from the files): ' + ', '.join(f'{k} {v}' for k, v in sorted(kept.items())))
+    else:
+        try:
+            world = f'the world ({world_of_bag(info)}) follows from the topics'
+        except PpsrError:
+            world = 'no topic names a known world'
+        print(f'no custom data in the files (not recorded by ppsr record?): {world}; layout and seed are unknown')
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog='ppsr', description='P-PSR for ROS 2: record bags, learn models, inspect and recover.')
-    sub = parser.add_subparsers(dest='command', required=True)
+    parser = _Parser(prog='ppsr', description='P-PSR for ROS 2: record bags, learn models, evaluate them, '
+                     'inspect and recover bags.')
+    parser.add_argument('--version', action='version', version=f'ppsr {__version__}')
+    parser.add_argument('--debug', action='store_true', help='show the traceback of any failure')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
     rec = sub.add_parser('record', help='record random-exploration episodes with the real nodes')
     rec.add_argument('--world', choices=['room', 'pen'], required=True)
-    rec.add_argument('--traces', type=int, required=True, help='number of episodes')
+    rec.add_argument('--traces', type=COUNT, required=True, help='number of episodes')
     rec.add_argument('--out', required=True, help='bag directory to create (must not exist)')
-    rec.add_argument('--steps', type=int, default=20, help='actions per episode (default 20)')
+    rec.add_argument('--steps', type=COUNT, default=20, help='actions per episode (default 20)')
     rec.add_argument('--layout', choices=['paper', 'swapped'], default='paper', help='room layout')
-    rec.add_argument('--seed', type=int, default=0)
-    rec.add_argument('--noise', type=float, default=None, help='sensor noise (world default if omitted)')
-    rec.add_argument('--rate', type=float, default=0.0, help='max actions per second (0 = as fast as possible)')
-    rec.add_argument('--namespace', default='', help='node namespace (default /room or /pen)')
-    rec.add_argument('--split-bytes', type=int, default=0, help='split .mcap files at this size')
-    rec.add_argument('--split-seconds', type=float, default=0.0, help='split .mcap files at this duration')
+    rec.add_argument('--seed', type=SEED, default=0, help='seed of the starts and the explorer (default 0)')
+    rec.add_argument('--noise', type=_number(0.0), default=None, help='sensor noise (world default if omitted)')
+    rec.add_argument('--rate', type=_number(0.0), default=0.0, help='max actions per second (0 = as fast as possible)')
+    rec.add_argument('--namespace', type=_namespace, default='', help='node namespace (default /room or /pen)')
+    rec.add_argument('--split-bytes', type=COUNT0, default=0, help='split .mcap files at this size')
+    rec.add_argument('--split-seconds', type=_number(0.0), default=0.0, help='split .mcap files at this duration')
     rec.add_argument('--log-dir', default='', help='where the nodes log (default next to the bag)')
     rec.add_argument('--quiet', action='store_true', help='no progress bar')
     rec.set_defaults(func=cmd_record)
@@ -367,35 +450,35 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser('train', help='learn a spectral TPSR or a P-PSR from bags')
     train.add_argument('bags', nargs='+', metavar='BAG')
     train.add_argument('--method', choices=['spectral', 'ppsr'], required=True)
-    train.add_argument('--dim', type=int, default=5, help='state dimension d (default 5)')
+    train.add_argument('--dim', type=COUNT, default=5, help='state dimension d (default 5)')
     train.add_argument('--out', required=True, help='model file to write (.npz)')
     train.add_argument('--world', choices=['room', 'pen'], default=None, help='default: from the bags')
-    train.add_argument('--k', type=int, default=3, help='history/test length; traces have 2k+1 steps (default 3)')
-    train.add_argument('--traces', type=int, default=0, help='use at most this many traces (0 = all)')
-    train.add_argument('--basis', type=int, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
-    train.add_argument('--obs-centres', type=int, default=0, help='observation centres (default 500 room / 12 pen)')
-    train.add_argument('--m', type=int, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
-    train.add_argument('--iters', type=int, default=300, help='P-PSR: L-BFGS iterations (default 300)')
-    train.add_argument('--weights', type=float, nargs=3, default=[1.0, 1.0, 1.0],
+    train.add_argument('--k', type=COUNT, default=3, help='history/test length; traces have 2k+1 steps (default 3)')
+    train.add_argument('--traces', type=COUNT0, default=0, help='use at most this many traces (0 = all)')
+    train.add_argument('--basis', type=COUNT0, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
+    train.add_argument('--obs-centres', type=COUNT0, default=0, help='observation centres (default 500 room / 12 pen)')
+    train.add_argument('--m', type=COUNT, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
+    train.add_argument('--iters', type=COUNT0, default=300, help='P-PSR: L-BFGS iterations (default 300)')
+    train.add_argument('--weights', type=_number(0.0), nargs=3, default=[1.0, 1.0, 1.0],
                        metavar=('TC', 'LC1', 'LC2'), help='P-PSR: prior weights (default 1 1 1)')
-    train.add_argument('--seed', type=int, default=0)
+    train.add_argument('--seed', type=SEED, default=0, help='seed of centres, subsampling and planning (default 0)')
     train.add_argument('--no-plan', action='store_true', help='learn only; no policy in the model')
     train.add_argument('--protocol', choices=['paper', 'best'], default='best',
                        help="planning protocol: 'paper' (5000 training traces x 3 steps, recursive filter, the paper's "
                             "rewards, k 10, gamma 0.95) or 'best' (simulated walks from uniform starts, state kind, "
                             "rewards, k and gamma chosen on selection starts) (default best)")
-    train.add_argument('--plan-traces', type=int, default=None,
+    train.add_argument('--plan-traces', type=COUNT, default=None,
                        help='traces for belief points (default 5000 paper; best: 60000 simulated walks)')
-    train.add_argument('--plan-steps', type=int, default=None, help='steps of each (default 3 paper, 5 best)')
+    train.add_argument('--plan-steps', type=COUNT, default=None, help='steps of each (default 3 paper, 5 best)')
     train.add_argument('--state', choices=['recursive', 'window-filter', 'window'], default=None,
                        help='best: fix the state kind instead of choosing it')
     train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
                        help='best: fix the reward scheme instead of choosing it')
-    train.add_argument('--neighbours', type=int, default=None,
+    train.add_argument('--neighbours', type=COUNT, default=None,
                        help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10)')
-    train.add_argument('--gamma', type=float, default=None,
+    train.add_argument('--gamma', type=_number(0.0, 1.0, open_low=True, open_high=True), default=None,
                        help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
-    train.add_argument('--select-episodes', type=int, default=500,
+    train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -403,13 +486,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser('evaluate', help='closed-loop evaluation with the random agent and the oracle')
     ev.add_argument('models', nargs='+', metavar='MODEL')
-    ev.add_argument('--episodes', type=int, default=10000, help='random start poses (default 10000)')
-    ev.add_argument('--seed', type=int, default=0, help='seed of the start poses')
-    ev.add_argument('--max-steps', type=int, default=100, help='step cap per episode (default 100)')
+    ev.add_argument('--episodes', type=COUNT, default=10000, help='random start poses (default 10000)')
+    ev.add_argument('--seed', type=SEED, default=0, help='seed of the start poses (default 0)')
+    ev.add_argument('--max-steps', type=COUNT, default=100, help='step cap per episode (default 100)')
     ev.add_argument('--layout', choices=['paper', 'swapped'], default=None, help="default: the models' layout")
     ev.add_argument('--subsets', action='store_true',
                     help='also every subset of the belief dimensions, chosen on other episodes')
-    ev.add_argument('--optimum-starts', type=int, default=500,
+    ev.add_argument('--optimum-starts', type=COUNT, default=500,
                     help='starts the optimum is searched for (the first ones; default 500)')
     ev.add_argument('--json', default='', help='write the result table here')
     ev.add_argument('--figures', default='', help='write PNG figures into this folder')
@@ -426,13 +509,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``ppsr``."""
-    args = build_parser().parse_args(argv)
+    """Entry point of ``ppsr``: the exit status (0, 1 bad data, 2 bad usage, 70 a bug, 130 interrupted)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        print(f'error: {one_line(exc)}', file=sys.stderr)
+        return exc.exit_status
     try:
         return int(args.func(args))
     except PpsrError as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 1
+        if args.debug:
+            raise
+        print(f'error: {one_line(exc)}', file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print('interrupted', file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 -- a bug: one line unless --debug asks for the traceback
+        if args.debug:
+            raise
+        print(f'internal error: {type(exc).__name__}: {one_line(exc)} (a bug in ppsr_ros; '
+              f'ppsr --debug {args.command} ... shows the traceback)', file=sys.stderr)
+        return EX_SOFTWARE
 
 
 if __name__ == '__main__':

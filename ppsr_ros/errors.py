@@ -1,12 +1,23 @@
-"""Exception classes of ppsr_ros."""
+"""Exception classes of ppsr_ros: one per boundary, each printed by the commands as one line.
+
+``ppsr`` exits with status 2 on :class:`UsageError` (bad arguments) and 1 on the others (bad data).
+"""
 
 from __future__ import annotations
 
-__all__ = ['BagError', 'ModelError', 'PpsrError']
+__all__ = ['BagError', 'ModelError', 'PpsrError', 'UsageError', 'one_line']
 
 
 class PpsrError(Exception):
     """Base class of every error ppsr_ros raises on bad input."""
+
+    exit_status = 1
+
+
+class UsageError(PpsrError):
+    """A command-line value or path that cannot be used (exit status 2)."""
+
+    exit_status = 2
 
 
 class BagError(PpsrError):
@@ -15,3 +26,9 @@ class BagError(PpsrError):
 
 class ModelError(PpsrError):
     """A model file that cannot be loaded or does not fit what it is asked to do."""
+
+
+def one_line(text: object, limit: int = 400) -> str:
+    """``text`` on one line (library messages, e.g. YAML's, span several), at most ``limit`` characters."""
+    flat = ' '.join(str(text).split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + '...'

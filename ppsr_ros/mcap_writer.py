@@ -27,6 +27,8 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
+    Metadata,
+    MetadataIndex,
     Schema,
     Statistics,
     SummaryOffset,
@@ -88,6 +90,7 @@ class McapWriter:
         self._chunk = bytearray()
         # per channel id: log time and chunk offset of each message, interleaved
         self._index: dict[int, array] = {}
+        self._metadata_indexes: list[MetadataIndex] = []
 
     @property
     def message_count(self) -> int:
@@ -102,6 +105,14 @@ class McapWriter:
     def start(self, profile: str = '', library: str = 'ppsr_ros') -> None:
         self._stream.write(MAGIC)
         self._write_records([Header(profile=profile, library=library)])
+
+    def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
+        """Write a metadata record (name and string pairs) into the data section, indexed in the summary."""
+        self._finish_chunk()
+        offset = self._stream.tell()
+        record = _records([Metadata(name=name, metadata={str(k): str(v) for k, v in metadata.items()})])
+        self._stream.write(record)
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(record), name=name))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
@@ -146,12 +157,13 @@ class McapWriter:
             (Opcode.CHANNEL, self._channels),
             (Opcode.STATISTICS, [Statistics(
                 message_count=self._message_count, schema_count=len(self._schemas),
-                channel_count=len(self._channels), attachment_count=0, metadata_count=0,
+                channel_count=len(self._channels), attachment_count=0,
+                metadata_count=len(self._metadata_indexes),
                 chunk_count=len(self._chunk_indexes), message_start_time=self._start_ns,
                 message_end_time=self._end_ns, channel_message_counts=dict(self._channel_counts))]),
             (Opcode.CHUNK_INDEX, self._chunk_indexes),
             (Opcode.ATTACHMENT_INDEX, []),
-            (Opcode.METADATA_INDEX, []),
+            (Opcode.METADATA_INDEX, self._metadata_indexes),
         ]
         summary = bytearray()
         offsets = []

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import struct
 import time
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ppsr_ros import __version__
-from ppsr_ros.errors import ModelError
+from ppsr_ros.errors import ModelError, one_line
 from ppsr_ros.features import KernelFeatures
 from ppsr_ros.learning import BeliefFilter, SpectralPSR
 from ppsr_ros.planning import Policy, Transitions
@@ -197,17 +200,27 @@ def load_model(path: str | os.PathLike[str]) -> PsrModel:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f'{path}: no such model file')
+    member = ''
     try:
         with np.load(path, allow_pickle=False) as data:
-            contents = {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ModelError(f'{path}: not a ppsr_ros model file ({type(exc).__name__}: {exc})') from exc
+            if not hasattr(data, 'files'):
+                raise ModelError(f'{path}: a single array, not a ppsr_ros model file (an .npz archive)')
+            contents = {}
+            for member in data.files:
+                contents[member] = data[member]
+    except ModelError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, struct.error, KeyError,
+            UnicodeDecodeError, NotImplementedError) as exc:  # what numpy and zipfile raise on damaged data
+        what = f'member {member!r}' if member else 'archive'
+        raise ModelError(f'{path}: damaged or not a ppsr_ros model file ({what}: {type(exc).__name__}: '
+                         f'{one_line(exc, 120)})') from exc
     if 'meta' not in contents:
         raise ModelError(f'{path}: not a ppsr_ros model file (no meta)')
     try:
-        meta = json.loads(str(contents.pop('meta')))
-    except json.JSONDecodeError as exc:
-        raise ModelError(f'{path}: unreadable metadata ({exc})') from exc
+        meta = json.loads(str(contents.pop('meta')), parse_constant=_no_constant)
+    except (json.JSONDecodeError, ValueError, RecursionError) as exc:
+        raise ModelError(f'{path}: unreadable metadata ({one_line(exc, 120)})') from exc
     if not isinstance(meta, dict) or meta.get('format') != FORMAT:
         fmt = meta.get('format') if isinstance(meta, dict) else meta
         raise ModelError(f'{path}: not a ppsr_ros model file (format {fmt!r})')
@@ -218,11 +231,74 @@ def load_model(path: str | os.PathLike[str]) -> PsrModel:
     if missing:
         raise ModelError(f'{path}: missing {", ".join(missing)}')
     model = PsrModel(meta, contents)
+    _validate_meta(path, meta)
     _validate_shapes(path, model)
     stored = meta.get('model_id')
     if stored is not None and stored != model.model_id:
         raise ModelError(f'{path}: contents do not match the stored model id (modified after it was written)')
     return model
+
+
+def _no_constant(name: str) -> float:
+    raise ValueError(f'{name} is not a valid number here')
+
+
+def _is_int(value: Any, low: int = 1, high: float = math.inf) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _validate_meta(path: Path, meta: dict[str, Any]) -> None:
+    """Every meta field the code uses: its type and range, and the world's record agreeing with it."""
+    from ppsr_ros.worlds import WORLDS
+
+    for key in ('dim', 'k', 'obs_dim', 'n_actions'):
+        if not _is_int(meta[key], 1, 1 << 20):
+            raise ModelError(f'{path}: {key} is {meta[key]!r:.40}, expected a positive integer')
+    if meta['method'] not in ('spectral', 'ppsr'):
+        raise ModelError(f'{path}: method {meta["method"]!r:.40} is not spectral or ppsr')
+    world = WORLDS.get(meta['world']) if isinstance(meta['world'], str) else None
+    if world is None:
+        raise ModelError(f'{path}: world {meta["world"]!r:.40} is not one of {", ".join(sorted(WORLDS))}')
+    if meta.get('layout') is not None and meta['layout'] not in world.layouts:
+        raise ModelError(f'{path}: layout {meta["layout"]!r:.40} is not one of the {world.name} world\'s '
+                         f'({", ".join(world.layouts)})')
+    for key, want in (('obs_dim', world.obs_dim), ('n_actions', world.n_actions)):
+        if want and meta[key] != want:
+            raise ModelError(f'{path}: {key} {meta[key]} does not fit the {world.name} world ({want})')
+    bw = meta['bandwidths']
+    if not isinstance(bw, dict) or any(not _is_number(bw.get(k)) or bw[k] <= 0
+                                       for k in ('test', 'history', 'observation')):
+        raise ModelError(f'{path}: bandwidths {bw!r:.80} are not three positive finite numbers '
+                         '(test, history, observation)')
+    if 'policy' not in meta:
+        return
+    policy = meta['policy']
+    if not isinstance(policy, dict):
+        raise ModelError(f'{path}: policy metadata is not a mapping')
+    missing = [k for k in ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual',
+                           'allowed') if k not in policy]
+    if missing:
+        raise ModelError(f'{path}: policy metadata without {", ".join(missing)}')
+    if policy['n_actions'] != meta['n_actions']:
+        raise ModelError(f'{path}: the policy has {policy["n_actions"]!r:.20} actions, the model {meta["n_actions"]}')
+    if not _is_int(policy['neighbours'], 1, 1 << 16):
+        raise ModelError(f'{path}: policy neighbours {policy["neighbours"]!r:.40} is not an integer in 1..65536')
+    if not _is_number(policy['gamma']) or not 0.0 < policy['gamma'] < 1.0:
+        raise ModelError(f'{path}: policy gamma {policy["gamma"]!r:.40} is not in (0, 1)')
+    for key in ('tolerance', 'residual'):
+        if not _is_number(policy[key]) or policy[key] < 0:
+            raise ModelError(f'{path}: policy {key} {policy[key]!r:.40} is not a finite number >= 0')
+    if not _is_int(policy['iterations'], 0) or not isinstance(policy['converged'], bool):
+        raise ModelError(f'{path}: policy iterations/converged are not an integer and a boolean')
+    allowed = policy['allowed']
+    if (not isinstance(allowed, list) or not allowed or len(set(map(repr, allowed))) != len(allowed)
+            or not all(_is_int(a, 0, meta['n_actions'] - 1) for a in allowed)):
+        raise ModelError(f'{path}: policy allowed {allowed!r:.60} is not a non-empty list of distinct actions '
+                         f'in 0..{meta["n_actions"] - 1}')
 
 
 def _validate_shapes(path: Path, model: PsrModel) -> None:
@@ -256,6 +332,12 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
             raise ModelError(f'{path}: {name} has dtype {arr.dtype}, expected kind {kind!r}')
         if kind == 'f' and not np.isfinite(arr).all():
             raise ModelError(f'{path}: {name} holds non-finite values')
+    for name, high in (('test_codes', None), ('hist_codes', None), ('plan_actions', meta['n_actions'])):
+        if name in specs and a[name].size and (a[name].min() < 0 or (high is not None and a[name].max() >= high)):
+            raise ModelError(f'{path}: {name} holds values outside ' + (f'0..{high - 1}' if high else '>= 0'))
+    if 'policy' in meta and meta['policy']['neighbours'] > max(dims['nP'], 1):
+        raise ModelError(f'{path}: policy neighbours {meta["policy"]["neighbours"]} is more than its '
+                         f'{dims["nP"]} belief-point transitions')
 
 
 def _validate_policy_meta(path: Path, policy: Any) -> None:

@@ -16,7 +16,9 @@ import json
 import time
 from typing import Any
 
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ppsr_ros.bagio import BagWriter, qos_dict
@@ -38,7 +40,8 @@ class RecorderNode(Node):
     resolved in the node's namespace; default: every ppsr_ros topic), ``max_file_bytes`` (0 = no
     split), ``max_file_seconds`` (0 = no split), ``flush_period`` (s, <= 1), ``compression``
     (``zstd`` | ``lz4`` | ``none``), ``chunk_bytes``, ``file_stem`` (``.mcap`` names, default: the
-    bag directory's name).
+    bag directory's name), ``custom_data`` (``key=value`` strings: the bag's ``custom_data``, kept in
+    every file so that ``ppsr recover`` can rebuild it).
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -51,6 +54,7 @@ class RecorderNode(Node):
         self.declare_parameter('compression', 'zstd')
         self.declare_parameter('chunk_bytes', 1 << 20)
         self.declare_parameter('file_stem', '')
+        self.declare_parameter('custom_data', Parameter.Type.STRING_ARRAY)
         output = str(self.get_parameter('output').value)
         if not output:
             raise PpsrError('parameter output (the bag directory to create) is required')
@@ -59,13 +63,20 @@ class RecorderNode(Node):
             raise PpsrError(f'parameter flush_period must be in (0, 1] s, got {flush}')
         self._wanted = [self.resolve_topic_name(t) for t in self.get_parameter('topics').value]
         try:
+            pairs = list(self.get_parameter('custom_data').value)
+        except ParameterUninitializedException:
+            pairs = []
+        if any('=' not in p or not p.split('=', 1)[0] for p in pairs):
+            raise PpsrError(f'parameter custom_data must hold key=value strings, got {pairs}')
+        custom = dict(p.split('=', 1) for p in pairs)
+        try:
             self.writer = BagWriter(
                 output,
                 max_file_bytes=int(self.get_parameter('max_file_bytes').value),
                 max_file_seconds=float(self.get_parameter('max_file_seconds').value),
                 chunk_bytes=int(self.get_parameter('chunk_bytes').value),
                 compression=str(self.get_parameter('compression').value),
-                file_stem=str(self.get_parameter('file_stem').value))
+                file_stem=str(self.get_parameter('file_stem').value), custom=custom)
         except BagError as exc:
             raise PpsrError(str(exc)) from exc
         self.gaps: dict[str, int] = {}

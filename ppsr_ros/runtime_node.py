@@ -1,16 +1,16 @@
 """``belief_runtime``: filter live observations with a learned model and act by its policy.
 
 The node is the agent of a closed loop with a simulator (or a robot that follows the same stepping
-contract, README: Nodes). It starts each episode with the ``reset`` service (a given start state,
-or the simulator's own start policy), takes the episode's first observation (stamped after the reset
-request), and then, step after step: publishes ``belief`` and ``action`` (episode, step + 1), waits for
-the one observation stamped with that action's stamp, filters it, and decides again. An episode ends
-when the room's goal is in view (mean image colour within 0.2 of blue), after ``max_steps`` actions,
-or when ``episodes`` is reached; with ``episodes`` = 0 it runs until stopped. Like the offline
-evaluation, the first action of an episode is chosen from the state after the first observation, which
-is used as the model's state kind says (``ppsr_ros.states``: the recursive filter does not use it, the
-window states are padded with it), by the same tracker as offline, so the two paths choose the same
-actions.
+contract, README: Nodes). It starts each episode with the ``reset`` service (a given start state, or the
+simulator's own start policy), takes the episode's first observation (the one whose stamp the reset's
+answer announces: a flood of other images cannot stand in for it), and then, step after step: publishes
+``belief`` and ``action`` (episode, step + 1), waits for the one observation stamped with that action's
+stamp, filters it, and decides again. An episode ends when the room's goal is in view (mean image colour
+within 0.2 of blue), after ``max_steps`` actions, or when ``episodes`` is reached; with ``episodes`` = 0
+it runs until stopped. Like the offline evaluation, the first action of an episode is chosen from the
+state after the first observation, which is used as the model's state kind says (``ppsr_ros.states``:
+the recursive filter does not use it, the window states are padded with it), by the same tracker as
+offline, so the two paths choose the same actions.
 
 Bad input is rejected, counted by kind, logged (throttled) and never turned
 into an action: wrong encoding, size or step of an image; wrong array length or non-finite
@@ -18,7 +18,8 @@ pressures; an observation whose stamp is not the pending action's (stale, out of
 unsolicited: this also absorbs floods); a repeat of one already used. A belief the filter's guard
 had to reset is reported (counted, logged, and the ``Belief`` carries ``value`` NaN for that step).
 
-It never waits forever: an observation that does not come within ``observation_timeout`` of its
+It never waits forever: a reset whose first observation does not come within ``reset_timeout`` is
+sent again (a new episode), and an observation that does not come within ``observation_timeout`` of its
 action (images are best effort, so one can be lost) is asked for again by publishing the same
 action (the simulator answers a repeat of its latest action with the same observation, without
 stepping), up to ``observation_retries`` times; then the episode ends as failed. Both are counted
@@ -52,6 +53,7 @@ from sim_nodes.room import is_goal
 __all__ = ['RuntimeNode', 'main']
 
 _THROTTLE_S = 2.0
+_EARLY_KEPT = 16  # observations kept while the reset's answer is on its way
 REJECT_KINDS = ('encoding', 'size', 'non_finite', 'length', 'stamp', 'duplicate', 'queue_full')
 
 
@@ -145,6 +147,9 @@ class RuntimeNode(Node):
         self._retries_left = 0
         self._reset_sent_ns = 0
         self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
+        self._first_stamp: int | None = None  # its stamp, as the reset's answer says
+        # observations that came before the reset's answer, by stamp (one of them may be the first)
+        self._early: collections.OrderedDict[int, tuple[np.ndarray, bool]] = collections.OrderedDict()
         self._last_action = 0  # the action whose observation the worker filters next
         self._reset_answered = False
         self._reset_at = 0.0
@@ -208,6 +213,8 @@ class RuntimeNode(Node):
             request.state = [float(v) for v in self.starts[self.done_episodes % len(self.starts)]]
         self._state = 'resetting'
         self._first_obs = None
+        self._first_stamp = None
+        self._early.clear()
         self._reset_answered = False
         self._pending_stamp = None
         self._pending_msg = None
@@ -232,6 +239,11 @@ class RuntimeNode(Node):
             self._episode = int(response.episode)
             self._step = 0
             self._reset_answered = True
+            self._first_stamp = stamp_ns(response.header.stamp)
+            self._first_obs = self._early.pop(self._first_stamp, None)
+            for _ in self._early:
+                self._reject('stamp', 'not the first observation the reset announced')
+            self._early.clear()
             if self._first_obs is not None:
                 self._begin()
 
@@ -280,11 +292,18 @@ class RuntimeNode(Node):
             if self._state == 'resetting' and self._pending_stamp is None:
                 if stamp < self._reset_sent_ns:
                     return self._reject('stamp', 'older than the reset request')
-                if self._first_obs is not None:
-                    return self._reject('duplicate', 'a second first observation')
+                if not self._reset_answered:  # keep it until the answer says which stamp is the first
+                    if stamp in self._early:
+                        return self._reject('duplicate', 'a second observation with the same stamp')
+                    self._early[stamp] = (obs, goal)
+                    if len(self._early) > _EARLY_KEPT:
+                        self._early.popitem(last=False)
+                        self._reject('stamp', f'more than {_EARLY_KEPT} observations before the reset\'s answer')
+                    return None
+                if stamp != self._first_stamp:
+                    return self._reject('stamp', f'stamp {stamp} is not the announced first one {self._first_stamp}')
                 self._first_obs = (obs, goal)
-                if self._reset_answered:
-                    self._begin()
+                self._begin()
                 return None
             if self._state != 'stepping' or self._pending_stamp is None:
                 return self._reject('stamp', f'unsolicited observation (state {self._state})')

@@ -19,17 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ppsr_ros.bagio import bag_info, read_messages
+from ppsr_ros.bagio import BagInfo, bag_info, read_messages
 from ppsr_ros.errors import BagError
+from ppsr_ros.worlds import WORLDS, World, get_world
 
-__all__ = ['WORLD_TOPICS', 'Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces',
-           'subsample']
+__all__ = ['Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces', 'subsample',
+           'world_of_bag']
 
-#: the observation topic (relative) and message type of each world
-WORLD_TOPICS = {
-    'room': ('camera/image_raw', 'sensor_msgs/msg/Image'),
-    'pen': ('tactile/pressures', 'ppsr_msgs/msg/TactilePressures'),
-}
+ACTION_TYPE = 'ppsr_msgs/msg/Action'
+LABEL_TYPE = 'ppsr_msgs/msg/GroundTruth'
 
 
 @dataclass
@@ -68,25 +66,49 @@ class LoadReport:
     problems: list[str] = field(default_factory=list)
 
 
-def find_topics(topics: Sequence[str], world: str) -> tuple[str, str, str]:
+def find_topics(topics: Sequence[str] | dict[str, object], world: str) -> tuple[str, str, str]:
     """The bag's (action, ground_truth, observation) topics for ``world``, in any namespace.
 
+    ``topics``: names, or the bag's :class:`~ppsr_ros.bagio.TopicInfo` by name (then each topic's message
+    type is checked too).
+
     Raises:
-        BagError: listing the topics the bag has when one is missing or ambiguous.
+        BagError: listing the topics the bag has when one is missing or ambiguous, or has another type.
     """
-    obs_rel, _ = WORLD_TOPICS[world]
+    w = get_world(world)
     found = []
-    for rel in ('action', 'ground_truth', obs_rel):
+    for rel, msgtype in (('action', ACTION_TYPE), ('ground_truth', LABEL_TYPE), (w.obs_topic, w.obs_type)):
         hits = [t for t in topics if t == '/' + rel or t.endswith('/' + rel)]
         if len(hits) != 1:
             what = 'no' if not hits else 'several'
             raise BagError(f'{what} {rel!r} topic for the {world} world; the bag has: '
                            f'{", ".join(sorted(topics)) or "no topics"}')
+        declared = getattr(topics[hits[0]], 'type', msgtype) if isinstance(topics, dict) else msgtype
+        if declared != msgtype:
+            raise BagError(f'{hits[0]} is of type {declared}; the {world} world needs {msgtype}')
         found.append(hits[0])
-    prefixes = {t[: -len(rel)] for t, rel in zip(found, ("action", "ground_truth", obs_rel), strict=True)}
+    prefixes = {t[: -len(rel)] for t, rel in zip(found, ("action", "ground_truth", w.obs_topic), strict=True)}
     if len(prefixes) != 1:
         raise BagError(f'the topics {found} are in different namespaces')
     return found[0], found[1], found[2]
+
+
+def world_of_bag(info: BagInfo) -> str:
+    """The world a bag was recorded in: its ``custom_data`` says, or else its observation topic.
+
+    Raises:
+        BagError: when neither names a known world.
+    """
+    recorded = info.custom.get('world')
+    if recorded:
+        if recorded not in WORLDS:
+            raise BagError(f'{info.path}: recorded in world {recorded!r:.40}, which is not one of {sorted(WORLDS)}')
+        return recorded
+    for name, w in WORLDS.items():
+        if w.obs_topic and any(t.endswith('/' + w.obs_topic) for t in info.topics):
+            return name
+    raise BagError(f'{info.path}: no observation topic of a known world; the bag has: '
+                   f'{", ".join(sorted(info.topics)) or "no topics"}')
 
 
 def _stamp(msg: object) -> int:
@@ -94,13 +116,11 @@ def _stamp(msg: object) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def _decode_observation(world: str, msg: object, where: str) -> NDArray[np.float64]:
-    if world == 'room':
-        if msg.encoding != 'rgb8' or msg.height != 10 or msg.width != 10:  # type: ignore[attr-defined]
-            raise BagError(f'{where}: image is {msg.width}x{msg.height} {msg.encoding}, '  # type: ignore[attr-defined]
-                           'expected 10x10 rgb8')
-        return np.frombuffer(bytes(msg.data), dtype=np.uint8).astype(np.float64) / 255.0  # type: ignore[attr-defined]
-    return np.asarray(msg.pressures, dtype=np.float64)  # type: ignore[attr-defined]
+def _checked(what: str, where: str, check, value):  # noqa: ANN001, ANN202
+    try:
+        return check(value)
+    except ValueError as exc:
+        raise BagError(f'{where}: {what}: {exc}') from exc
 
 
 def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1
@@ -114,17 +134,17 @@ def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_st
     Raises:
         BagError: on an unreadable bag, the wrong world or missing topics, or duplicated labels.
     """
-    if world not in WORLD_TOPICS:
-        raise BagError(f'unknown world {world!r}; expected one of {sorted(WORLD_TOPICS)}')
+    if world not in WORLDS:
+        raise BagError(f'unknown world {world!r}; expected one of {sorted(WORLDS)}')
+    w: World = WORLDS[world]
     report = LoadReport()
     episodes: list[Episode] = []
     for bag_index, path in enumerate(paths):
         info = bag_info(path)
-        other = 'pen' if world == 'room' else 'room'
-        if any(t.endswith('/' + WORLD_TOPICS[other][0]) for t in info.topics) and not any(
-                t.endswith('/' + WORLD_TOPICS[world][0]) for t in info.topics):
-            raise BagError(f'{path}: a bag of the {other} world, not of the {world} world')
-        action_t, gt_t, obs_t = find_topics(list(info.topics), world)
+        recorded = _recorded_world(info)
+        if recorded and recorded != world:
+            raise BagError(f'{path}: a bag of the {recorded} world, not of the {world} world')
+        action_t, gt_t, obs_t = find_topics(info.topics, world)
         labels: dict[tuple[int, int], tuple[int, NDArray[np.float64], bool]] = {}
         observations: dict[int, NDArray[np.float64]] = {}
         actions: dict[tuple[int, int], int] = {}
@@ -133,10 +153,15 @@ def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_st
                 key = (int(msg.episode), int(msg.step))
                 if key in labels:
                     raise BagError(f'{path}: label for episode {key[0]} step {key[1]} appears twice')
-                labels[key] = (_stamp(msg), np.asarray(msg.state, dtype=np.float64), bool(msg.collided))
+                where = f'{path}: {topic} episode {key[0]} step {key[1]}'
+                labels[key] = (_stamp(msg), _checked('label', where, w.label, msg.state), bool(msg.collided))
             elif topic == obs_t:
-                observations[_stamp(msg)] = _decode_observation(world, msg, f'{path}: {topic}')
+                where = f'{path}: {topic} at stamp {_stamp(msg)}'
+                observations[_stamp(msg)] = _checked('observation', where, w.observation, msg)
             else:
+                if msg.index >= w.n_actions:
+                    raise BagError(f'{path}: {topic} episode {msg.episode} step {msg.step}: action {msg.index}, '
+                                   f'the {world} world has actions 0..{w.n_actions - 1}')
                 actions[(int(msg.episode), int(msg.step))] = int(msg.index)
         by_episode: dict[int, list[int]] = {}
         for e, s in labels:
@@ -175,6 +200,16 @@ def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_st
         raise BagError(f'no usable episodes of at least {min_steps} steps in {", ".join(map(str, paths))}'
                        + (f' ({report.problems[0]})' if report.problems else ''))
     return episodes, report
+
+
+def _recorded_world(info: BagInfo) -> str:
+    """The bag's world (an unknown recorded one refused), or '' when it has no known observation topic."""
+    if info.custom.get('world'):
+        return world_of_bag(info)
+    try:
+        return world_of_bag(info)
+    except BagError:
+        return ''  # find_topics says what is missing
 
 
 def make_traces(episodes: Sequence[Episode], length: int, *, stride: int = 1) -> Traces:

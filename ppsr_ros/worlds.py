@@ -54,6 +54,39 @@ class World:
     #   (fewest steps, -1: none; a lower bound the search proved, equal where exact)
     layouts: tuple[str, ...] = ('paper',)
     defaults: dict[str, Any] = field(default_factory=dict)  # model sizes: n_basis, n_obs_centres
+    obs_topic: str = ''                              # the observation topic, relative to the namespace
+    obs_type: str = ''                               # its message type (pkg/msg/Name)
+    obs_dim: int = 0                                 # values per observation
+    decode: Callable[[Any], FloatArray] | None = None  # message -> observation as the learner sees it;
+    #   raises ValueError saying what is wrong with the message
+
+    def observation(self, msg: Any) -> FloatArray:
+        """The observation of one message (rosbags or rclpy: the same fields), checked.
+
+        Raises:
+            ValueError: saying what is wrong (size, encoding, non-finite values).
+        """
+        if self.decode is None:
+            raise ValueError(f'the {self.name} world has no observation messages')
+        obs = self.decode(msg)
+        if obs.shape != (self.obs_dim,):
+            raise ValueError(f'{obs.size} observation values, expected {self.obs_dim}')
+        if not np.isfinite(obs).all():
+            raise ValueError('non-finite observation values')
+        return obs
+
+    def label(self, state: Any) -> FloatArray:
+        """A ground-truth state, checked: ``state_dim`` finite values.
+
+        Raises:
+            ValueError: saying what is wrong.
+        """
+        values = np.asarray(state, dtype=np.float64).reshape(-1)
+        if values.shape != (self.state_dim,):
+            raise ValueError(f'state of {values.size} values, expected {self.state_dim}')
+        if not np.isfinite(values).all():
+            raise ValueError('non-finite state values')
+        return values
 
     @property
     def allowed(self) -> list[int]:
@@ -126,6 +159,17 @@ def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int =
     return room_optimum(starts, layout=layout, max_steps=max_steps)
 
 
+def _decode_image(msg: Any) -> FloatArray:
+    h, w = room_world.IMAGE_SIZE, room_world.IMAGE_SIZE
+    if msg.encoding != 'rgb8' or msg.height != h or msg.width != w or msg.step != 3 * w:
+        raise ValueError(f'image is {msg.width}x{msg.height} {msg.encoding!r:.20} with rows of {msg.step} bytes, '
+                         f'expected {w}x{h} rgb8 with rows of {3 * w}')
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if data.size != 3 * w * h:
+        raise ValueError(f'image of {data.size} bytes, expected {3 * w * h}')
+    return data.astype(np.float64) / 255.0
+
+
 # -- the pen --------------------------------------------------------------------------------------
 def _pen_rewards(layout: str, scheme: str) -> RewardFn:
     def rewards(obs: FloatArray, states: FloatArray, collided: NDArray[np.bool_],
@@ -147,7 +191,18 @@ def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 
     return steps, steps  # exact
 
 
+def _decode_pressures(msg: Any) -> FloatArray:
+    if msg.fingers != pen_world.FINGERS or msg.taxels_per_finger != pen_world.TAXELS:
+        raise ValueError(f'{msg.fingers} fingers x {msg.taxels_per_finger} taxels, '
+                         f'expected {pen_world.FINGERS} x {pen_world.TAXELS}')
+    return np.asarray(msg.pressures, dtype=np.float64).reshape(-1)
+
+
 register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal,
-               layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500}))
+               layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500},
+               obs_topic='camera/image_raw', obs_type='sensor_msgs/msg/Image',
+               obs_dim=3 * room_world.IMAGE_SIZE ** 2, decode=_decode_image))
 register(World('pen', _pen_env, 1.0, 'pen', pen_world.N_ACTIONS, 1, None, _pen_rewards, _pen_optimal,
-               defaults={'n_basis': 342, 'n_obs_centres': 12}))
+               defaults={'n_basis': 342, 'n_obs_centres': 12}, obs_topic='tactile/pressures',
+               obs_type='ppsr_msgs/msg/TactilePressures', obs_dim=pen_world.FINGERS * pen_world.TAXELS,
+               decode=_decode_pressures))

@@ -10,7 +10,8 @@ each as a subprocess with a deadline. Every outcome is sorted into one of:
 
 ``refused``   non-zero exit, one line on stderr starting with ``error:``, no traceback;
 ``accepted``  exit 0 with exactly the output of the undamaged input (the damage hit nothing used);
-``traceback`` a Python traceback on stderr;
+``traceback`` a Python traceback on stderr, or any stderr other than one ``error:`` line (e.g. ``internal
+              error:``, what ``ppsr`` prints for an exception it did not expect);
 ``silent``    exit 0 with output other than the undamaged input's (bad input used without a word);
 ``hang``      still running at the deadline;
 ``crash``     killed by a signal.
@@ -55,8 +56,6 @@ def copy_bag(src: Path, dst: Path, episodes: int = 20, edit: Callable[[str, str,
     as another type."""
     from mcap.reader import make_reader
 
-    from ppsr_ros.bagio import set_custom_data
-
     store = typestore()
     info = bag_info(src)
     retype = retype or {}
@@ -68,7 +67,8 @@ def copy_bag(src: Path, dst: Path, episodes: int = 20, edit: Callable[[str, str,
                                 store.deserialize_cdr(message.data, schema.name)))
     # images carry no episode: keep those stamped no later than the last kept label
     last = max(_stamp(m) for _, _, _, m in decoded if hasattr(m, 'state') and m.episode < episodes)
-    with BagWriter(dst, chunk_bytes=20000) as w:
+    custom = {k: v for k, v in info.custom.items() if k != 'writer'} | {'episodes': str(episodes)}
+    with BagWriter(dst, chunk_bytes=20000, custom=custom) as w:
         for t in info.topics.values():
             w.add_topic(t.name, retype.get(t.name, t.type), qos=t.qos)
         for topic, msgtype, log_time, msg in decoded:
@@ -78,8 +78,6 @@ def copy_bag(src: Path, dst: Path, episodes: int = 20, edit: Callable[[str, str,
             if out is None:
                 continue
             w.write(topic, log_time, out if isinstance(out, bytes) else bytes(store.serialize_cdr(out, msgtype)))
-    if info.custom:
-        set_custom_data(dst, info.custom)
     return dst
 
 
@@ -137,7 +135,7 @@ def classify(result: Result, reference: str | None) -> str:
     if result.rc == 0:
         return 'accepted' if reference == ANY or normalise(result.stdout) == reference else 'silent'
     lines = [line for line in result.stderr.splitlines() if line.strip()]
-    return 'refused' if len(lines) == 1 and lines[0].startswith('error: ') else 'traceback'
+    return 'refused' if len(lines) == 1 and lines[0].startswith('error: ') else 'traceback'  # or 'internal error:'
 
 
 # -- damage -----------------------------------------------------------------------------------------
@@ -321,8 +319,8 @@ def build_cases(work: Path, rng: random.Random, per_class: int) -> Iterator[Case
             return msg
         return edit
 
-    yield from content('pressures NaN', 'pen', on_pressures(lambda m: np.full(len(m.pressures), np.nan)))
-    yield from content('pressures of 3 values', 'pen', on_pressures(lambda m: np.ones(3)))
+    yield from content('pressures NaN', 'pen', on_pressures(lambda m: np.full(len(m.pressures), np.nan, np.float32)))
+    yield from content('pressures of 3 values', 'pen', on_pressures(lambda m: np.ones(3, np.float32)))
     gt_type = 'ppsr_msgs/msg/GroundTruth'
 
     def image_as_gt(topic: str, msgtype: str, msg: object) -> object:

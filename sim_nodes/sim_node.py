@@ -146,7 +146,9 @@ class SimNode(Node):
             return response
         self.episode += 1
         self.counters['resets'] += 1
-        self._publish(self.get_clock().now().to_msg())
+        stamp = self.get_clock().now().to_msg()
+        self._publish(stamp)
+        response.header.stamp = stamp
         response.success = True
         response.message = f'episode {self.episode} started'
         response.episode = self.episode

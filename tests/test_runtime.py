@@ -92,7 +92,8 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
 def _fake_sim(executor, ns: str):  # noqa: ANN202
     """A simulator that answers ``reset`` and never a step: only the test's images reach the runtime.
 
-    Returns the probe node, what it collects, its image publisher, the actions it heard and the reset count.
+    Returns the probe node, what it collects, its image publisher, the actions it heard and the first-observation
+    stamps its resets announced (one per reset, in ns).
     """
     from ppsr_msgs.msg import Action
     from ppsr_msgs.srv import Reset
@@ -104,15 +105,17 @@ def _fake_sim(executor, ns: str):  # noqa: ANN202
     image_pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
     actions: list = []
     node.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
-    resets = [0]
+    announced: list[int] = []
 
     def on_reset(request, response):  # noqa: ANN001, ANN202
-        resets[0] += 1
-        response.success, response.episode = True, resets[0]
+        now = node.get_clock().now()
+        announced.append(now.nanoseconds)
+        response.success, response.episode = True, len(announced)
+        response.header.stamp = now.to_msg()
         return response
 
     node.create_service(Reset, f'{ns}/reset', on_reset)
-    return node, got, image_pub, actions, resets
+    return node, got, image_pub, actions, announced
 
 
 def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, processes) -> None:
@@ -121,11 +124,11 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     from ppsr_ros.node_util import time_from_ns
 
     ns = '/runtime_bad'
-    node, got, image_pub, actions, reset_count = _fake_sim(executor, ns)
+    node, got, image_pub, actions, announced = _fake_sim(executor, ns)
     # no retry within the test: it holds the pending action's answer back on purpose
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, np.array([[22.5, 30.0, 1.0]]), 1,
                                                                observation_timeout=600.0))
-    assert spin_until(executor, lambda: reset_count[0] >= 1 and image_pub.get_subscription_count() > 0,
+    assert spin_until(executor, lambda: len(announced) >= 1 and image_pub.get_subscription_count() > 0,
                       timeout=30.0), processes.log(runtime)
 
     def image(stamp_ns: int, *, encoding: str = 'rgb8', size: int = 10, data: bytes | None = None) -> Image:
@@ -137,13 +140,14 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     good = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
     now = node.get_clock().now().nanoseconds
     bad = [image(now + 10, encoding='bgr8'), image(now + 11, size=8), image(now + 12, encoding='mono8'),
-           image(1)]  # an image from long before the reset: stale
+           image(1),  # an image from long before the reset: stale
+           image(now + 13, data=good)]  # a good image after the reset, but not the one the reset announced
     for msg in bad:
         image_pub.publish(msg)
         spin_until(executor, lambda: False, timeout=0.05)
     spin_until(executor, lambda: False, timeout=0.5)
     assert actions == []                                   # nothing acted on
-    image_pub.publish(image(node.get_clock().now().nanoseconds, data=good))  # the episode's first image
+    image_pub.publish(image(announced[0], data=good))  # the episode's first image, as announced
     assert spin_until(executor, lambda: len(actions) == 1, timeout=10.0), processes.log(runtime)
     first = actions[0]
     assert (first.step, first.episode) == (1, 1)
@@ -177,17 +181,17 @@ def test_a_lost_observation_is_asked_for_again_then_the_episode_ends(model_path:
     from ppsr_ros.node_util import time_from_ns
 
     ns = '/runtime_lost'
-    node, _, image_pub, actions, resets = _fake_sim(executor, ns)
+    node, _, image_pub, actions, announced = _fake_sim(executor, ns)
     first = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
     starts = np.array([[22.5, 30.0, 1.0]] * 2)
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 1, observation_timeout=0.3,
                                                                observation_retries=2))
     sent = 0
     while sent < 2:  # answer each reset with its first image only
-        assert spin_until(executor, lambda s=sent: resets[0] > s and image_pub.get_subscription_count() > 0,
+        assert spin_until(executor, lambda s=sent: len(announced) > s and image_pub.get_subscription_count() > 0,
                           timeout=30.0), processes.log(runtime)
         msg = Image(height=10, width=10, encoding='rgb8', step=30, data=first)
-        msg.header.stamp = time_from_ns(node.get_clock().now().nanoseconds)
+        msg.header.stamp = time_from_ns(announced[sent])
         sent += 1
         want = 3 * sent  # the action and its two repeats
         while not spin_until(executor, lambda w=want: len(actions) >= w, timeout=1.0):

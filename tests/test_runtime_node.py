@@ -49,15 +49,17 @@ def test_pen_runtime_rejects_bad_pressures(pen_model: Path, executor) -> None:
         actions: list = []
         probe.create_subscription(Action, 'action', actions.append, RELIABLE)
         pub = probe.create_publisher(TactilePressures, 'tactile/pressures', SENSOR)
-        resets = [0]
+        announced: list[int] = []  # the first-observation stamp of each reset
 
         def on_reset(request, response):  # noqa: ANN001, ANN202
-            resets[0] += 1
+            now = probe.get_clock().now()
+            announced.append(now.nanoseconds)
             response.success, response.episode = True, 1
+            response.header.stamp = now.to_msg()
             return response
 
         probe.create_service(Reset, 'reset', on_reset)
-        assert spin_until(executor, lambda: resets[0] == 1 and pub.get_subscription_count() > 0, 20.0)
+        assert spin_until(executor, lambda: len(announced) == 1 and pub.get_subscription_count() > 0, 20.0)
 
         def pressures(values, stamp: int) -> TactilePressures:  # noqa: ANN001
             msg = TactilePressures(episode=1, step=0, pressures=[float(v) for v in values], fingers=3,
@@ -65,14 +67,17 @@ def test_pen_runtime_rejects_bad_pressures(pen_model: Path, executor) -> None:
             msg.header.stamp = time_from_ns(stamp)
             return msg
 
-        now = probe.get_clock().now().nanoseconds + 1000
-        for msg in (pressures([math.nan] + [0.5] * 11, now), pressures([0.5] * 11, now + 1),
-                    pressures([math.inf] * 12, now + 2)):
+        now = announced[0]
+        for msg in (pressures([math.nan] + [0.5] * 11, now), pressures([0.5] * 11, now),
+                    pressures([math.inf] * 12, now)):
             pub.publish(msg)
             spin_until(executor, lambda: False, 0.1)
         assert runtime.rejected['non_finite'] == 2 and runtime.rejected['length'] == 1, runtime.rejected
         assert actions == []
-        pub.publish(pressures(np.full(12, 0.5), now + 3))  # a good first observation: acted on
+        pub.publish(pressures(np.full(12, 0.5), now + 3))  # good, but not the announced one: not acted on
+        assert spin_until(executor, lambda: runtime.rejected['stamp'] == 1, 10.0), runtime.rejected
+        assert actions == []
+        pub.publish(pressures(np.full(12, 0.5), now))  # the announced first observation: acted on
         assert spin_until(executor, lambda: len(actions) == 1, 10.0), runtime.rejected
         assert actions[0].episode == 1 and actions[0].step == 1 and 0 <= actions[0].index < 6
     finally:
