@@ -386,7 +386,8 @@ def _check_mcap(file: Path) -> None:
     try:
         size = file.stat().st_size
         with open(file, 'rb') as f:
-            if f.read(8) != _MAGIC:
+            head = f.read(8)
+            if head != _MAGIC[:len(head)]:
                 raise BagError(f'{file}: not an MCAP file (bad magic at byte 0)')
             if size < 8 + _FOOTER.size + 8:
                 raise BagError(f'{file}: truncated MCAP file ({size} bytes); try: ppsr recover')

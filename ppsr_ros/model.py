@@ -97,7 +97,7 @@ class PsrModel:
     @property
     def model_id(self) -> str:
         """A short hash of the arrays and the method: names the model in ``Belief`` messages."""
-        h = hashlib.sha256(self.meta['method'].encode())
+        h = hashlib.sha256(str(self.meta.get('method')).encode())
         for name in sorted(self.arrays):
             h.update(name.encode())
             h.update(np.ascontiguousarray(self.arrays[name]).tobytes())

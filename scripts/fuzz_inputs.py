@@ -424,7 +424,10 @@ def model_edits(model: Path, work: Path) -> Iterator[tuple[str, Path]]:
 
         edited = PsrModel(meta, arrays)
         if not keep_id:
-            meta['model_id'] = edited.model_id
+            try:
+                meta['model_id'] = edited.model_id
+            except Exception:  # noqa: BLE001 -- an edit the id cannot be computed for: none stored
+                meta.pop('model_id', None)
         path = work / f'edit_{len(list(work.glob("edit_*")))}.npz'
         with open(path, 'wb') as f:
             np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -469,13 +472,21 @@ def model_edits(model: Path, work: Path) -> Iterator[tuple[str, Path]]:
     yield write('id not updated', array_change=lambda a: a['J'].__setitem__((0, 0), 2.0), keep_id=True)
     # a damaged member of the zip: inflate fails
     path = work / 'zipdamage.npz'
-    raw = bytearray(model.read_bytes())
-    with zipfile.ZipFile(model) as z:
-        info = z.getinfo('J.npy')
-        start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 10
-    raw[start:start + 8] = b'\xff' * 8
-    path.write_bytes(bytes(raw))
+    damage_zip_member(model, 'J.npy', path)
     yield 'damaged zip member', path
+
+
+def damage_zip_member(archive: Path, member: str, out: Path) -> None:
+    """``archive`` with 8 bytes of ``member``'s compressed data overwritten, written to ``out``."""
+    import struct
+
+    raw = bytearray(archive.read_bytes())
+    with zipfile.ZipFile(archive) as z:
+        offset = z.getinfo(member).header_offset
+    name_len, extra_len = struct.unpack_from('<HH', raw, offset + 26)  # the local header's own lengths
+    start = offset + 30 + name_len + extra_len + 10
+    raw[start:start + 8] = b'\xff' * 8
+    out.write_bytes(bytes(raw))
 
 
 def main() -> int:
@@ -484,6 +495,7 @@ def main() -> int:
     parser.add_argument('--per-class', type=int, default=12, help='damaged offsets per byte-level class (12)')
     parser.add_argument('--json', default='', help='write every outcome here')
     parser.add_argument('--show', type=int, default=3, help='examples to print per bad outcome (3)')
+    parser.add_argument('--only', nargs='*', default=[], help='run only the input classes that contain one of these')
     args = parser.parse_args()
     rng = random.Random(args.seed)
     table: dict[str, dict[str, int]] = {}
@@ -491,6 +503,8 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix='ppsr-fuzz-') as tmp:
         for case in build_cases(Path(tmp), rng, args.per_class):
+            if args.only and not any(part in case.klass for part in args.only):
+                continue
             result = ppsr(case.args, timeout=120.0)
             outcome = classify(result, case.reference)
             table.setdefault(case.klass, dict.fromkeys(OUTCOMES, 0))[outcome] += 1
