@@ -132,12 +132,14 @@ def cmd_record(args: argparse.Namespace) -> int:
         _check_output(Path(args.log_dir) / 'x', '--log-dir')
     out.parent.mkdir(parents=True, exist_ok=True)
     namespace = args.namespace or f'/{args.world}'
-    sim_params: dict[str, object] = {'seed': args.seed}
-    if args.world == 'room':
-        sim_params['layout'] = args.layout
-        sim_module, obs_topic = 'sim_nodes.room_node', 'camera/image_raw'
-    else:
-        sim_module, obs_topic = 'sim_nodes.pen_node', 'tactile/pressures'
+    from ppsr_ros.worlds import get_world
+
+    world = get_world(args.world)
+    layout = args.layout if len(world.layouts) > 1 else ''  # a world of one layout takes no parameter
+    if layout and layout not in world.layouts:
+        raise UsageError(f'--layout {layout}: the {world.name} world has layouts {", ".join(world.layouts)}')
+    sim_params: dict[str, object] = {'seed': args.seed, **({'layout': layout} if layout else {})}
+    sim_module, obs_topic = world.node_module, world.obs_topic
     if args.noise is not None:
         sim_params['noise'] = args.noise
     topics = f"['action', 'ground_truth', '{obs_topic}']"
@@ -166,8 +168,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         start('sim', _node_cmd(sim_module, namespace, sim_params))
-        custom = {'world': args.world, 'layout': args.layout if args.world == 'room' else '', 'seed': args.seed,
-                  'episodes': args.traces, 'steps': args.steps}
+        custom = {'world': args.world, 'layout': layout, 'seed': args.seed, 'episodes': args.traces,
+                  'steps': args.steps}
         start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
             'output': str(partial), 'file_stem': out.name, 'topics': topics, 'max_file_bytes': args.split_bytes,
             'max_file_seconds': args.split_seconds,
@@ -425,6 +427,10 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ppsr_ros.worlds import WORLDS
+
+    worlds = sorted(WORLDS)
+    layouts = sorted({layout for w in WORLDS.values() for layout in w.layouts})
     parser = _Parser(prog='ppsr', description='P-PSR for ROS 2: record bags, learn models, evaluate them, '
                      'inspect and recover bags.')
     parser.add_argument('--version', action='version', version=f'ppsr {__version__}')
@@ -432,11 +438,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
     rec = sub.add_parser('record', help='record random-exploration episodes with the real nodes')
-    rec.add_argument('--world', choices=['room', 'pen'], required=True)
+    rec.add_argument('--world', choices=worlds, required=True)
     rec.add_argument('--traces', type=COUNT, required=True, help='number of episodes')
     rec.add_argument('--out', required=True, help='bag directory to create (must not exist)')
     rec.add_argument('--steps', type=COUNT, default=20, help='actions per episode (default 20)')
-    rec.add_argument('--layout', choices=['paper', 'swapped'], default='paper', help='room layout')
+    rec.add_argument('--layout', choices=layouts, default='paper', help='room layout')
     rec.add_argument('--seed', type=SEED, default=0, help='seed of the starts and the explorer (default 0)')
     rec.add_argument('--noise', type=_number(0.0), default=None, help='sensor noise (world default if omitted)')
     rec.add_argument('--rate', type=_number(0.0), default=0.0, help='max actions per second (0 = as fast as possible)')
@@ -452,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument('--method', choices=['spectral', 'ppsr'], required=True)
     train.add_argument('--dim', type=COUNT, default=5, help='state dimension d (default 5)')
     train.add_argument('--out', required=True, help='model file to write (.npz)')
-    train.add_argument('--world', choices=['room', 'pen'], default=None, help='default: from the bags')
+    train.add_argument('--world', choices=worlds, default=None, help='default: from the bags')
     train.add_argument('--k', type=COUNT, default=3, help='history/test length; traces have 2k+1 steps (default 3)')
     train.add_argument('--traces', type=COUNT0, default=0, help='use at most this many traces (0 = all)')
     train.add_argument('--basis', type=COUNT0, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
@@ -489,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument('--episodes', type=COUNT, default=10000, help='random start poses (default 10000)')
     ev.add_argument('--seed', type=SEED, default=0, help='seed of the start poses (default 0)')
     ev.add_argument('--max-steps', type=COUNT, default=100, help='step cap per episode (default 100)')
-    ev.add_argument('--layout', choices=['paper', 'swapped'], default=None, help="default: the models' layout")
+    ev.add_argument('--layout', choices=layouts, default=None, help="default: the models' layout")
     ev.add_argument('--subsets', action='store_true',
                     help='also every subset of the belief dimensions, chosen on other episodes')
     ev.add_argument('--optimum-starts', type=COUNT, default=500,

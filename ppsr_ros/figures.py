@@ -11,6 +11,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ppsr_ros.worlds import get_world  # noqa: E402
+
 __all__ = ['bars', 'belief_space', 'embedding']
 
 
@@ -23,10 +25,9 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def _colours(world: str, traces: Any, step: int) -> dict[str, Any]:
-    """Scatter colours: the mean colour of the image at ``step`` (room) or the true angle (pen)."""
-    if world == 'room':
-        return {'c': np.clip(traces.observations[:, step].reshape(len(traces), -1, 3).mean(1), 0, 1)}
-    return {'c': np.rad2deg(traces.states[:, step, 0]), 'cmap': 'viridis'}
+    """Scatter colours the world's record chooses (room: the image's mean colour; pen: the true angle)."""
+    record = get_world(world)
+    return record.colour(traces, step) if record.colour else {}
 
 
 def bars(result: dict[str, Any], folder: Path) -> Path:
@@ -89,7 +90,8 @@ def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0
     b = np.tile(filt.initial, (n, 1))
     for t in range(3):
         b, _ = filt.update_batch(b, traces.actions[:, t], traces.observations[:, t + 1])
-    action = 2 if world == 'room' else 1
+    record = get_world(world)
+    action, motion = record.probe_action
     moved, _ = filt.update_batch(b, np.full(n, action), traces.observations[:, 4])
     long = simulate_traces(world, 1, 60, layout=layout, seed=seed + 1)
     path_b = filt.filter(long.actions[0], long.observations[0, 1:])
@@ -105,9 +107,10 @@ def belief_space(model: Any, path: Path, *, layout: str = 'paper', seed: int = 0
     ax2.scatter(b[:, i], b[:, j], s=2, alpha=0.3, **kw)
     ax2.quiver(b[pick, i], b[pick, j], moved[pick, i] - b[pick, i], moved[pick, j] - b[pick, j],
                angles='xy', scale_units='xy', scale=1, width=0.002)
-    ax2.set_title('motion of the belief under ' + ('turn +15 deg' if world == 'room' else 'push +5 deg'))
+    ax2.set_title(f'motion of the belief under {motion or f"action {action}"}')
     for a in (ax, ax2):
         a.set_xlabel(f'dimension {i + 1}')
         a.set_ylabel(f'dimension {j + 1}')
-    fig.suptitle(f'{model.meta["method"]} d={model.meta["dim"]} ({world}{", " + layout if world == "room" else ""})')
+    where = f'{world}, {layout}' if len(record.layouts) > 1 else world
+    fig.suptitle(f'{model.meta["method"]} d={model.meta["dim"]} ({where})')
     return _save(fig, path)

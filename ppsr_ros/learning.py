@@ -48,25 +48,21 @@ __all__ = ['BeliefFilter', 'PriorPSR', 'SpectralPSR', 'label_vectors', 'prior_lo
 FloatArray = NDArray[np.float64]
 Progress = Callable[[str, float], None]
 
-LABEL_METRICS = ('room', 'pen', 'euclidean')
-
-
 def label_vectors(states: FloatArray, metric: str) -> FloatArray:
     """Labels as vectors whose Euclidean distance is the stated label metric.
 
-    * ``room``: ``(x / 10, y / 10, cos theta, sin theta)``: position in units of 10, heading on the
-      circle (chord distance, so -179 deg and 179 deg are close);
-    * ``pen``: ``angle / 30 deg`` (the pen stops at +-90 deg; it does not wrap);
-    * ``euclidean``: the state as it is.
+    ``metric``: ``'euclidean'`` (the state as it is) or the name of a world whose record gives its label
+    vectors (:mod:`ppsr_ros.worlds`; e.g. the room's position in units of 10 and heading on the circle).
     """
+    from ppsr_ros.worlds import WORLDS
+
     states = np.asarray(states, dtype=np.float64)
-    if metric == 'room':
-        return np.stack([states[:, 0] / 10.0, states[:, 1] / 10.0, np.cos(states[:, 2]), np.sin(states[:, 2])], 1)
-    if metric == 'pen':
-        return states[:, :1] / np.deg2rad(30.0)
     if metric == 'euclidean':
         return states.reshape(len(states), -1)
-    raise ValueError(f'unknown label metric {metric!r}; expected one of {LABEL_METRICS}')
+    world = WORLDS.get(metric)
+    if world is None or world.labels is None:
+        raise ValueError(f'unknown label metric {metric!r}; expected euclidean or one of {sorted(WORLDS)}')
+    return world.labels(states)
 
 
 # -- priors --------------------------------------------------------------------------------------
@@ -455,8 +451,11 @@ class PriorPSR(SpectralPSR):
         """As :meth:`SpectralPSR.fit`; the traces' ``states`` are the labels."""
         if self.prior_features not in ('conditional', 'sample'):
             raise ValueError(f"prior_features must be 'conditional' or 'sample', got {self.prior_features!r}")
-        if self.label_metric not in LABEL_METRICS:
-            raise ValueError(f'label_metric must be one of {LABEL_METRICS}, got {self.label_metric!r}')
+        try:  # a known metric that fits the labels, or a ValueError
+            label_vectors(np.zeros((1, traces.states.shape[-1])), self.label_metric)
+        except IndexError as exc:
+            raise ValueError(f'label_metric {self.label_metric!r} does not fit labels of '
+                             f'{traces.states.shape[-1]} values') from exc
         if self.m < self.dim - 1 or self.dim < 2:
             raise ValueError(f'P-PSR needs d >= 2 and m >= d - 1, got d = {self.dim}, m = {self.m}')
         self._states = traces.states

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -14,9 +15,15 @@ from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
-__all__ = ['run_node', 'stamp_ns', 'time_from_ns']
+__all__ = ['import_type', 'run_node', 'stamp_ns', 'time_from_ns']
 
 N = TypeVar('N', bound=Node)
+
+
+def import_type(name: str) -> Any:
+    """The rclpy message class of a ``pkg/msg/Name`` type name."""
+    pkg, kind, cls = name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), cls)
 
 
 def stamp_ns(stamp: Time) -> int:

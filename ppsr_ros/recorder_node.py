@@ -23,7 +23,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ppsr_ros.bagio import BagWriter, qos_dict
 from ppsr_ros.errors import BagError, PpsrError
-from ppsr_ros.node_util import run_node
+from ppsr_ros.node_util import import_type, run_node
 from ppsr_ros.qos import compatible_subscription_qos
 
 __all__ = ['RecorderNode', 'main']
@@ -113,7 +113,7 @@ class RecorderNode(Node):
             except BagError as exc:
                 self.get_logger().error(str(exc), throttle_duration_sec=5.0)
                 continue
-            msg_cls = _import_type(msgtype)
+            msg_cls = import_type(msgtype)
             self.gaps[topic] = 0
             self._single_pub[topic] = len(infos) == 1
             self._subs[topic] = self.create_subscription(
@@ -173,12 +173,6 @@ class RecorderNode(Node):
         # printed, not logged: after SIGINT the context (and with it /rosout) is already gone
         print('recorder stopped: ' + json.dumps(report), flush=True)
         return report
-
-
-def _import_type(name: str) -> Any:
-    pkg, kind, cls = name.split('/')
-    module = __import__(f'{pkg}.{kind}', fromlist=[cls])
-    return getattr(module, cls)
 
 
 def main(args: list[str] | None = None) -> int:

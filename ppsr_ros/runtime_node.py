@@ -39,22 +39,23 @@ import time
 from typing import Any
 
 import numpy as np
-from ppsr_msgs.msg import Action, Belief, TactilePressures
+from ppsr_msgs.msg import Action, Belief
 from ppsr_msgs.srv import Reset
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from rclpy.parameter import Parameter
 
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
-from ppsr_ros.node_util import run_node, stamp_ns
+from ppsr_ros.node_util import import_type, run_node, stamp_ns
 from ppsr_ros.qos import RELIABLE, SENSOR
-from sim_nodes.room import is_goal
+from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
 __all__ = ['RuntimeNode', 'main']
 
 _THROTTLE_S = 2.0
 _EARLY_KEPT = 16  # observations kept while the reset's answer is on its way
-REJECT_KINDS = ('encoding', 'size', 'non_finite', 'length', 'stamp', 'duplicate', 'queue_full')
+REJECT_KINDS = (*BAD_OBSERVATION_KINDS, 'stamp', 'duplicate', 'queue_full')
 
 
 class RuntimeNode(Node):
@@ -73,7 +74,7 @@ class RuntimeNode(Node):
         self.declare_parameter('model', '')
         self.declare_parameter('episodes', 0)
         self.declare_parameter('max_steps', 100)
-        self.declare_parameter('start_states', [0.0])
+        self.declare_parameter('start_states', Parameter.Type.DOUBLE_ARRAY)  # unset: the sim's start policy
         self.declare_parameter('stop_at_goal', True)
         self.declare_parameter('reset_timeout', 5.0)
         self.declare_parameter('wait_for_subscribers', 0)
@@ -89,6 +90,7 @@ class RuntimeNode(Node):
         except ModelError as exc:
             raise PpsrError(str(exc)) from exc
         self.world = str(self.model.meta['world'])
+        self.record = get_world(self.world)
         self.obs_dim = int(self.model.meta['obs_dim'])
         self.model_id = self.model.model_id
         # compile the tracker's and the look-up's kernels (or load them from numba's cache) now, not on the
@@ -112,20 +114,23 @@ class RuntimeNode(Node):
         if not (np.isfinite(self.obs_timeout) and self.obs_timeout > 0) or self.obs_retries < 0:
             raise PpsrError('observation_timeout must be a finite number > 0 and observation_retries >= 0')
         self._settle_until: float | None = None
-        starts = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
-        state_dim = 3 if self.world == 'room' else 1
-        if starts.size <= 1 and not starts.any():
+        try:
+            starts = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
+        except ParameterUninitializedException:
+            starts = np.zeros(0)
+        state_dim = self.record.state_dim
+        if starts.size == 0:
             self.starts = np.zeros((0, state_dim))
-        elif starts.size % state_dim:
-            raise PpsrError(f'parameter start_states must hold {state_dim} values per episode, got {starts.size}')
+        elif starts.size % state_dim or not np.isfinite(starts).all():
+            raise PpsrError(f'parameter start_states must hold {state_dim} finite values per episode, '
+                            f'got {starts.tolist()}')
         else:
             self.starts = starts.reshape(-1, state_dim)
         if self.max_steps < 1 or self.episodes < 0:
             raise PpsrError('max_steps must be >= 1 and episodes >= 0')
-        if self.world == 'room':
-            self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR)
-        else:
-            self.create_subscription(TactilePressures, 'tactile/pressures', self._on_pressures, SENSOR)
+        self.goal_in_view = self.record.goal_in_view if self.stop_at_goal else None
+        self.create_subscription(import_type(self.record.obs_type), self.record.obs_topic, self._on_observation,
+                                 SENSOR)
         self._action_pub = self.create_publisher(Action, 'action', RELIABLE)
         self._belief_pub = self.create_publisher(Belief, 'belief', RELIABLE)
         self._reset = self.create_client(Reset, 'reset')
@@ -266,25 +271,13 @@ class RuntimeNode(Node):
         self.get_logger().warning(f'rejected observation ({kind}): {why}; rejected so far {self.rejected}',
                                   throttle_duration_sec=_THROTTLE_S)
 
-    def _on_image(self, msg: Image) -> None:
-        if msg.encoding != 'rgb8':
-            return self._reject('encoding', f'encoding {msg.encoding!r}, expected rgb8')
-        if msg.height * msg.width * 3 != self.obs_dim or msg.step != msg.width * 3 or len(msg.data) != self.obs_dim:
-            return self._reject('size', f'{msg.width}x{msg.height} (step {msg.step}, {len(msg.data)} bytes), '
-                                f'the model expects {self.obs_dim} values')
-        image = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-        # the goal test on the uint8 image as it came, on this thread: cheap, and exact
-        self._accept(stamp_ns(msg.header.stamp), image.astype(np.float64) / 255.0,
-                     self.stop_at_goal and is_goal(image))
-        return None
-
-    def _on_pressures(self, msg: TactilePressures) -> None:
-        obs = np.asarray(msg.pressures, dtype=np.float64)
-        if obs.size != self.obs_dim:
-            return self._reject('length', f'{obs.size} pressures, the model expects {self.obs_dim}')
-        if not np.isfinite(obs).all():
-            return self._reject('non_finite', 'NaN or inf in the pressures')
-        self._accept(stamp_ns(msg.header.stamp), obs, False)
+    def _on_observation(self, msg: Any) -> None:
+        try:
+            obs = self.record.observation(msg)  # the world record's checks, as when training from a bag
+        except BadObservation as exc:
+            return self._reject(exc.kind, str(exc))
+        # the goal test on the image as it came, on this thread: cheap, and exact
+        self._accept(stamp_ns(msg.header.stamp), obs, self.goal_in_view is not None and self.goal_in_view(obs))
         return None
 
     def _accept(self, stamp: int, obs: np.ndarray, goal: bool) -> None:

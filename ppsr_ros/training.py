@@ -40,7 +40,7 @@ def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int 
     started = time.monotonic()
     w = get_world(world)
     sizes = {'n_basis': n_basis or w.defaults['n_basis'], 'n_obs_centres': n_obs_centres or w.defaults['n_obs_centres']}
-    common = dict(dim=dim, k=k, random_state=seed, **sizes)
+    common = dict(dim=dim, k=k, random_state=seed, n_actions=w.n_actions, **sizes)
     if method == 'spectral':
         est: SpectralPSR = SpectralPSR(**common)
     elif method == 'ppsr':

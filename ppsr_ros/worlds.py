@@ -30,12 +30,24 @@ from numpy.typing import NDArray
 from sim_nodes import pen as pen_world
 from sim_nodes import room as room_world
 
-__all__ = ['REWARD_SCHEMES', 'World', 'get_world', 'register', 'WORLDS']
+__all__ = ['BAD_OBSERVATION_KINDS', 'REWARD_SCHEMES', 'WORLDS', 'BadObservation', 'World', 'get_world', 'register']
 
 FloatArray = NDArray[np.float64]
 REWARD_SCHEMES = ('paper', 'scaled')
 #: ``f(observations, states, collided, raw=None) -> (rewards, goal)``
 RewardFn = Callable[..., tuple[FloatArray, NDArray[np.bool_]]]
+
+
+class BadObservation(ValueError):
+    """An observation message the world cannot use; ``kind`` is one of :data:`BAD_OBSERVATION_KINDS`."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+#: what can be wrong with an observation message (the runtime counts rejections by these kinds)
+BAD_OBSERVATION_KINDS = ('encoding', 'size', 'non_finite', 'length')
 
 
 @dataclass(frozen=True)
@@ -58,7 +70,15 @@ class World:
     obs_type: str = ''                               # its message type (pkg/msg/Name)
     obs_dim: int = 0                                 # values per observation
     decode: Callable[[Any], FloatArray] | None = None  # message -> observation as the learner sees it;
-    #   raises ValueError saying what is wrong with the message
+    #   raises BadObservation saying what is wrong with the message
+    node_module: str = ''                            # the simulator node (``python -m``) that ``ppsr record`` starts
+    labels: Callable[[FloatArray], FloatArray] | None = None  # states -> label vectors (Euclidean = label metric)
+    goal_in_view: Callable[[FloatArray], bool] | None = None  # one observation -> the goal is seen (the
+    #   runtime stops there); None: the goal is judged on the true state only
+    max_steps: int = 100                             # the evaluation's default step cap
+    colour: Callable[[Any, int], dict[str, Any]] | None = None  # (traces, step) -> scatter colours of a figure
+    probe_action: tuple[int, str] = (0, '')          # an action whose effect on the belief a figure draws
+    heading_index: int | None = None                 # the state's angle on the circle (a heading), if any
 
     def observation(self, msg: Any) -> FloatArray:
         """The observation of one message (rosbags or rclpy: the same fields), checked.
@@ -67,12 +87,12 @@ class World:
             ValueError: saying what is wrong (size, encoding, non-finite values).
         """
         if self.decode is None:
-            raise ValueError(f'the {self.name} world has no observation messages')
+            raise BadObservation('size', f'the {self.name} world has no observation messages')
         obs = self.decode(msg)
         if obs.shape != (self.obs_dim,):
-            raise ValueError(f'{obs.size} observation values, expected {self.obs_dim}')
+            raise BadObservation('length', f'{obs.size} observation values, expected {self.obs_dim}')
         if not np.isfinite(obs).all():
-            raise ValueError('non-finite observation values')
+            raise BadObservation('non_finite', 'non-finite observation values')
         return obs
 
     def label(self, state: Any) -> FloatArray:
@@ -161,13 +181,30 @@ def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int =
 
 def _decode_image(msg: Any) -> FloatArray:
     h, w = room_world.IMAGE_SIZE, room_world.IMAGE_SIZE
-    if msg.encoding != 'rgb8' or msg.height != h or msg.width != w or msg.step != 3 * w:
-        raise ValueError(f'image is {msg.width}x{msg.height} {msg.encoding!r:.20} with rows of {msg.step} bytes, '
-                         f'expected {w}x{h} rgb8 with rows of {3 * w}')
+    if msg.encoding != 'rgb8':
+        raise BadObservation('encoding', f'image encoding {msg.encoding!r:.20}, expected rgb8')
+    if msg.height != h or msg.width != w or msg.step != 3 * w:
+        raise BadObservation('size', f'image is {msg.width}x{msg.height} {msg.encoding} with rows of {msg.step} '
+                             f'bytes, expected {w}x{h} rgb8 with rows of {3 * w}')
     data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
     if data.size != 3 * w * h:
-        raise ValueError(f'image of {data.size} bytes, expected {3 * w * h}')
+        raise BadObservation('size', f'image of {data.size} bytes, expected {3 * w * h}')
     return data.astype(np.float64) / 255.0
+
+
+def _room_labels(states: FloatArray) -> FloatArray:
+    """``(x / 10, y / 10, cos theta, sin theta)``: position in units of 10, heading on the circle (chord
+    distance, so -179 deg and 179 deg are close)."""
+    return np.stack([states[:, 0] / 10.0, states[:, 1] / 10.0, np.cos(states[:, 2]), np.sin(states[:, 2])], 1)
+
+
+def _room_goal_in_view(obs: FloatArray) -> bool:
+    return room_world.is_goal(np.rint(obs * 255.0).astype(np.uint8))
+
+
+def _room_colour(traces: Any, step: int) -> dict[str, Any]:
+    """The mean colour of the image at ``step``."""
+    return {'c': np.clip(traces.observations[:, step].reshape(len(traces), -1, 3).mean(1), 0, 1)}
 
 
 # -- the pen --------------------------------------------------------------------------------------
@@ -193,16 +230,29 @@ def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 
 
 def _decode_pressures(msg: Any) -> FloatArray:
     if msg.fingers != pen_world.FINGERS or msg.taxels_per_finger != pen_world.TAXELS:
-        raise ValueError(f'{msg.fingers} fingers x {msg.taxels_per_finger} taxels, '
-                         f'expected {pen_world.FINGERS} x {pen_world.TAXELS}')
+        raise BadObservation('length', f'{msg.fingers} fingers x {msg.taxels_per_finger} taxels, '
+                             f'expected {pen_world.FINGERS} x {pen_world.TAXELS}')
     return np.asarray(msg.pressures, dtype=np.float64).reshape(-1)
+
+
+def _pen_labels(states: FloatArray) -> FloatArray:
+    """``angle / 30 deg`` (the pen stops at +-90 deg; it does not wrap)."""
+    return states[:, :1] / np.deg2rad(30.0)
+
+
+def _pen_colour(traces: Any, step: int) -> dict[str, Any]:
+    """The true angle at ``step``."""
+    return {'c': np.rad2deg(traces.states[:, step, 0]), 'cmap': 'viridis'}
 
 
 register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal,
                layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500},
                obs_topic='camera/image_raw', obs_type='sensor_msgs/msg/Image',
-               obs_dim=3 * room_world.IMAGE_SIZE ** 2, decode=_decode_image))
+               obs_dim=3 * room_world.IMAGE_SIZE ** 2, decode=_decode_image, node_module='sim_nodes.room_node',
+               labels=_room_labels, goal_in_view=_room_goal_in_view, max_steps=100, colour=_room_colour,
+               probe_action=(2, 'turn +15 deg'), heading_index=2))
 register(World('pen', _pen_env, 1.0, 'pen', pen_world.N_ACTIONS, 1, None, _pen_rewards, _pen_optimal,
                defaults={'n_basis': 342, 'n_obs_centres': 12}, obs_topic='tactile/pressures',
                obs_type='ppsr_msgs/msg/TactilePressures', obs_dim=pen_world.FINGERS * pen_world.TAXELS,
-               decode=_decode_pressures))
+               decode=_decode_pressures, node_module='sim_nodes.pen_node', labels=_pen_labels, max_steps=30,
+               colour=_pen_colour, probe_action=(1, 'push +5 deg')))

@@ -44,6 +44,8 @@ from ppsr_ros.bagio import BagWriter, bag_info  # noqa: E402
 from ppsr_ros.interfaces import typestore  # noqa: E402
 
 ANY = '*'  # a reference that accepts any output of a zero exit
+#: the sample bag of each world under bags/
+SAMPLE_BAGS = {'room': 'room_paper', 'pen': 'pen'}
 OUTCOMES = ('refused', 'accepted', 'traceback', 'silent', 'hang', 'crash')
 MAGIC = b'\x89MCAP0\r\n'
 
@@ -87,7 +89,7 @@ def _stamp(msg: object) -> int:
 
 def small_bag(world: str, dst: Path, **kw: object) -> Path:
     """A valid bag of 20 episodes of ``world`` (``room`` or ``pen``) cut from the sample bags."""
-    return copy_bag(ROOT / 'bags' / ('room_paper' if world == 'room' else 'pen'), dst, **kw)  # type: ignore[arg-type]
+    return copy_bag(ROOT / 'bags' / SAMPLE_BAGS[world], dst, **kw)  # type: ignore[arg-type]
 
 
 TRAIN_ARGS = ['--method', 'spectral', '--dim', '3', '--basis', '60', '--obs-centres', '12', '--no-plan',
@@ -121,7 +123,7 @@ def normalise(text: str) -> str:
     """Output without the parts that change from run to run (times, paths of the temporary files)."""
     text = re.sub(r'\d+\.\d+ s\b', 'T s', text)
     text = re.sub(r'\(\d+\.\d+/s\)', '', text)
-    return re.sub(r'/\S+/', '/', text)
+    return re.sub(r'/tmp/\S+', '<path>', text)  # the damaged copy's path and the original's
 
 
 def classify(result: Result, reference: str | None) -> str:

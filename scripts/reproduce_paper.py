@@ -37,8 +37,11 @@ from ppsr_ros.protocols import BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
 from ppsr_ros.training import plan_model, subsample, train_model  # noqa: E402
+from ppsr_ros.worlds import get_world  # noqa: E402
 
 OUT = ROOT / 'results' / 'evaluation'
+#: the tasks of the reproduction: name -> (world, layout)
+TASKS = {'paper': ('room', 'paper'), 'swapped': ('room', 'swapped'), 'pen': ('pen', 'paper')}
 
 
 def r2(pred: np.ndarray, true: np.ndarray) -> float:
@@ -67,13 +70,13 @@ def belief_quality(model: PsrModel, layout: str, seed: int) -> dict[str, dict[st
         sd = x_tr.std(0) + 1e-12
         _, nn = cKDTree(x_tr / sd).query(x_te / sd, k=10)
         s_tr, s_te = train.states[:, -1], test.states[:, -1]
-        if world == 'pen':
-            out[name] = {'position_r2': r2(s_tr[nn].mean(1), s_te), 'heading_r2': None}
-            continue
-        head_tr = np.stack([np.cos(s_tr[:, 2]), np.sin(s_tr[:, 2])], 1)
-        head_te = np.stack([np.cos(s_te[:, 2]), np.sin(s_te[:, 2])], 1)
-        out[name] = {'position_r2': r2(s_tr[nn][:, :, :2].mean(1), s_te[:, :2]),
-                     'heading_r2': r2(head_tr[nn].mean(1), head_te)}
+        heading = get_world(world).heading_index  # the state's angle on the circle, if it has one
+        position = [i for i in range(s_tr.shape[1]) if i != heading]
+        out[name] = {'position_r2': r2(s_tr[nn][:, :, position].mean(1), s_te[:, position]), 'heading_r2': None}
+        if heading is not None:
+            head_tr = np.stack([np.cos(s_tr[:, heading]), np.sin(s_tr[:, heading])], 1)
+            head_te = np.stack([np.cos(s_te[:, heading]), np.sin(s_te[:, heading])], 1)
+            out[name]['heading_r2'] = r2(head_tr[nn].mean(1), head_te)
     return out
 
 
@@ -90,8 +93,7 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings) -> bool:
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
-    layout = 'paper' if task == 'pen' else task
-    world = 'pen' if task == 'pen' else 'room'
+    world, layout = TASKS[task]
     episodes, _ = load_episodes([Path(bag)], world, min_steps=7)
     traces = subsample(make_traces(episodes, 7), 5000, seed)
     models = []
@@ -122,7 +124,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             print(f'[{task} seed {seed}] {how} {method} {proto} in {time.monotonic() - t:.1f} s: state {p["state"]}, '
                   f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}', flush=True)
             models.append((name, model))
-    cap = args.pen_max_steps if task == 'pen' else args.max_steps
+    cap = args.max_steps or get_world(world).max_steps
     result = run_evaluation(models, episodes=args.episodes, seed=100 + seed, max_steps=cap, layout=layout,
                             optimum_starts=args.optimum_starts, keep_steps=True,
                             report=lambda r: print(f'  {r["name"]:44s} mean {r["mean_steps"]:6.1f} success '
@@ -142,8 +144,7 @@ def main() -> None:
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--episodes', type=int, default=10000)
     parser.add_argument('--optimum-starts', type=int, default=1000, help='starts the optimum is searched on (1000)')
-    parser.add_argument('--max-steps', type=int, default=100)
-    parser.add_argument('--pen-max-steps', type=int, default=30, help='step cap of the pen task (30)')
+    parser.add_argument('--max-steps', type=int, default=0, help="step cap (default: the world's: room 100, pen 30)")
     parser.add_argument('--dim', type=int, default=5)
     parser.add_argument('--plan-traces', type=int, default=BestSettings.traces,
                         help=f'best: simulated walks for the points ({BestSettings.traces})')
@@ -192,7 +193,8 @@ def summarise(folder: Path = OUT) -> None:
              'selection starts, never on the reported ones. What the numbers say: [NOTES.md](NOTES.md).', '']
     for task, runs in sorted(by_task.items()):
         r0 = runs[0]
-        title = 'Pen' if task == 'pen' else f'Room, {task} layout'
+        world, layout = TASKS.get(task, (task, 'paper'))
+        title = world.capitalize() + (f', {layout} layout' if len(get_world(world).layouts) > 1 else '')
         lines += [f'## {title} — {r0["episodes"]} starts, cap {r0["max_steps"]} steps, {len(runs)} training seed(s) '
                   f'({", ".join(str(r["seed"] - 100) for r in runs)})', '',
                   '| agent | protocol | state, rewards, k, gamma | mean steps | success | x optimum |',
