@@ -40,18 +40,21 @@ def write(name: str, rows: list[dict[str, Any]]) -> Path:
 
 
 def bench_model(path: Path, *, quick: bool) -> Path:
-    """Train the benchmarks' P-PSR model (d = 5) on the paper-layout sample bag with ``ppsr train``.
+    """Train the benchmarks' P-PSR model (d = 5) on the paper-layout sample bag with the one training pipeline.
 
-    Full: the paper's 2000 basis functions and 500 centres; quick: 300 and 100.
+    The best protocol with the window state, scaled rewards, k 10, gamma 0.9. Full: the paper's 2000 basis
+    functions and 500 centres, 20,000 simulated walks (about 10^5 belief-point transitions); quick: 300 and
+    100 and 2000 walks.
     """
-    import subprocess
-    import sys
+    from ppsr_ros.protocols import BestSettings
+    from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import train_model
 
     root = Path(__file__).resolve().parent.parent
-    size = (['--basis', '300', '--obs-centres', '100', '--plan-traces', '2000', '--select-episodes', '100'] if quick
-            else ['--plan-traces', '20000', '--select-episodes', '300'])
-    # the best protocol at its budget (about 10^5 belief-point transitions), with the window state
-    subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', str(root / 'bags' / 'room_paper'), '--method',
-                    'ppsr', '--out', str(path), '--quiet', '--protocol', 'best', '--state', 'window', '--rewards',
-                    'scaled', '--neighbours', '10', '--gamma', '0.9', *size], check=True, capture_output=True)
-    return path
+    episodes, _ = load_episodes([root / 'bags' / 'room_paper'], 'room', min_steps=7)
+    sizes = {'n_basis': 300, 'n_obs_centres': 100} if quick else {}
+    best = BestSettings(traces=2000 if quick else 20000, select_episodes=100 if quick else 300, states=('window',),
+                        rewards=('scaled',), neighbours=(10,), gammas=(0.9,))
+    model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=5, layout='paper',
+                        protocol='best', best=best, **sizes)
+    return model.save(path, overwrite=True)

@@ -1,4 +1,5 @@
-"""Belief points, planning for a model, and the closed-loop evaluation (README: Planning and acting).
+"""The simulated worlds' closed-loop evaluation (README: Planning and acting); belief points and the
+planners are in :mod:`ppsr_ros.protocols`.
 
 No rclpy. The closed loop runs N simulated episodes at once; the learned agents see only what the
 robot sees (images or pressures, and their own actions); the oracle sees the true pose. An episode
@@ -18,13 +19,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ppsr_ros.learning import BeliefFilter, label_vectors
-from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.planning import Policy
 from ppsr_ros.states import StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import get_world
 
-__all__ = ['EpisodeStats', 'belief_experience', 'evaluate_agent', 'make_env', 'optimal_row', 'oracle_experience',
-           'plan', 'reward_fn', 'run_evaluation', 'simulate_traces', 'simulated_experience', 'tracked_experience']
+__all__ = ['EpisodeStats', 'evaluate_agent', 'make_env', 'optimal_row', 'reward_fn', 'run_evaluation',
+           'simulate_traces']
 
 FloatArray = NDArray[np.float64]
 
@@ -58,74 +59,6 @@ def reward_fn(world: str, layout: str = 'paper', scheme: str = 'paper'):  # noqa
     returned (the room's uint8 images), which spares converting back.
     """
     return get_world(world).rewards(layout, scheme)
-
-
-def _rewards_along(traces: Traces, steps: int, rewards) -> tuple[FloatArray, NDArray[np.bool_]]:  # noqa: ANN001
-    """Rewards and goal flags of steps ``1..steps`` of every trace, step after step (the order of the experience)."""
-    out = [rewards(traces.observations[:, t], traces.states[:, t], traces.collided[:, t]) for t in range(1, steps + 1)]
-    return np.concatenate([r for r, _ in out]), np.concatenate([g for _, g in out])
-
-
-def _experience_from(states_fn, traces: Traces, steps: int, rewards) -> Transitions:  # noqa: ANN001
-    steps = min(steps, traces.actions.shape[1])
-    xs = [states_fn(None, 0)]
-    for t in range(steps):
-        xs.append(states_fn(xs[-1], t + 1))
-    r, goal = _rewards_along(traces, steps, rewards)
-    return Transitions(np.concatenate(xs[:-1]), traces.actions[:, :steps].T.reshape(-1).astype(np.int64), r,
-                       np.concatenate(xs[1:]), goal)
-
-
-def tracked_experience(tracker: StateTracker, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
-    """Track each trace's state from its first observation for ``steps`` steps; every (x, a, r, x')."""
-
-    def states(prev: FloatArray | None, t: int) -> FloatArray:
-        if prev is None:
-            tracker.start(traces.observations[:, 0])
-        else:
-            tracker.step(traces.actions[:, t - 1], traces.observations[:, t])
-        return tracker.states()
-
-    return _experience_from(states, traces, steps, rewards)
-
-
-def belief_experience(filt: BeliefFilter, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
-    """The paper's belief points: each trace filtered (Eq. 15) from the average initial state for ``steps`` steps."""
-    return tracked_experience(StateTracker(filt, 'recursive', k=1), traces, steps=steps, rewards=rewards)
-
-
-def oracle_experience(traces: Traces, *, steps: int, rewards, metric: str) -> Transitions:  # noqa: ANN001
-    """The same experience with the true pose (as label vectors) in place of the belief."""
-    return _experience_from(lambda prev, t: label_vectors(traces.states[:, t], metric), traces, steps, rewards)
-
-
-def simulated_experience(tracker: StateTracker | None, world: str, *, layout: str, traces: int, steps: int,
-                         seed: int, schemes: Sequence[str] = ('paper',)) -> dict[str, Transitions]:
-    """Belief points where the agent will be: ``traces`` random walks of ``steps`` actions from starts
-    uniform over the world (the room's recorded walks hug the walls), their states tracked as at
-    run time (``tracker``; the true pose as label vectors when None), with the rewards of each scheme."""
-    w = get_world(world)
-    sim = simulate_traces(world, traces, steps, layout=layout, seed=seed)
-    first = w.rewards(layout, schemes[0])
-    if tracker is None:
-        base = oracle_experience(sim, steps=steps, rewards=first, metric=w.label_metric)
-    else:
-        base = tracked_experience(tracker, sim, steps=steps, rewards=first)
-    out = {schemes[0]: base}
-    for scheme in schemes[1:]:
-        r, goal = _rewards_along(sim, steps, w.rewards(layout, scheme))
-        out[scheme] = Transitions(base.states, base.actions, r, base.next_states, goal)
-    return out
-
-
-def plan(experience: Transitions, world: str, *, dims: Sequence[int] | None = None, **options: float) -> Policy:
-    """Value iteration on the experience, optionally on a subset of its coordinates."""
-    if dims is not None:
-        d = list(dims)
-        experience = Transitions(experience.states[:, d], experience.actions, experience.rewards,
-                                 experience.next_states[:, d], experience.terminal)
-    w = get_world(world)
-    return value_iteration(experience, n_actions=w.n_actions, allowed=w.allowed, **options)  # type: ignore[arg-type]
 
 
 @dataclass
@@ -275,7 +208,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
     """
     from ppsr_ros.errors import PpsrError
-    from ppsr_ros.protocols import SELECT_SEED, plan_oracle
+    from ppsr_ros.protocols import SELECT_SEED, plan, plan_oracle
 
     show = report or (lambda row: None)
     worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}

@@ -18,25 +18,100 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ppsr_ros.evaluation import belief_experience, evaluate_agent, plan, simulated_experience
-from ppsr_ros.planning import Policy, Transitions
+from ppsr_ros.evaluation import evaluate_agent, simulate_traces
+from ppsr_ros.learning import BeliefFilter, label_vectors
+from ppsr_ros.planning import Policy, Transitions, value_iteration
 from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
-__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'plan_best', 'plan_oracle', 'plan_paper']
+__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'belief_experience', 'oracle_experience', 'plan', 'plan_best',
+           'plan_oracle', 'plan_paper', 'simulated_experience', 'tracked_experience']
 
 PROTOCOLS = ('paper', 'best')
 #: selection starts come from seed ``SELECT_SEED + seed``; the simulated belief points from ``POINTS_SEED + seed``
 SELECT_SEED = 1000
 POINTS_SEED = 500_000
 Report = Callable[[str], None]
+FloatArray = NDArray[np.float64]
+
+
+# -- belief points -----------------------------------------------------------------------------------
+def _rewards_along(traces: Traces, steps: int, rewards) -> tuple[FloatArray, NDArray[np.bool_]]:  # noqa: ANN001
+    """Rewards and goal flags of steps ``1..steps`` of every trace, step after step (the order of the experience)."""
+    out = [rewards(traces.observations[:, t], traces.states[:, t], traces.collided[:, t]) for t in range(1, steps + 1)]
+    return np.concatenate([r for r, _ in out]), np.concatenate([g for _, g in out])
+
+
+def _experience_from(states_fn, traces: Traces, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    steps = min(steps, traces.actions.shape[1])
+    xs = [states_fn(None, 0)]
+    for t in range(steps):
+        xs.append(states_fn(xs[-1], t + 1))
+    r, goal = _rewards_along(traces, steps, rewards)
+    return Transitions(np.concatenate(xs[:-1]), traces.actions[:, :steps].T.reshape(-1).astype(np.int64), r,
+                       np.concatenate(xs[1:]), goal)
+
+
+def tracked_experience(tracker: StateTracker, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    """Track each trace's state from its first observation for ``steps`` steps; every (x, a, r, x')."""
+
+    def states(prev: FloatArray | None, t: int) -> FloatArray:
+        if prev is None:
+            tracker.start(traces.observations[:, 0])
+        else:
+            tracker.step(traces.actions[:, t - 1], traces.observations[:, t])
+        return tracker.states()
+
+    return _experience_from(states, traces, steps, rewards)
+
+
+def belief_experience(filt: BeliefFilter, traces: Traces, *, steps: int, rewards) -> Transitions:  # noqa: ANN001
+    """The paper's belief points: each trace filtered (Eq. 15) from the average initial state for ``steps`` steps."""
+    return tracked_experience(StateTracker(filt, 'recursive', k=1), traces, steps=steps, rewards=rewards)
+
+
+def oracle_experience(traces: Traces, *, steps: int, rewards, metric: str) -> Transitions:  # noqa: ANN001
+    """The same experience with the true pose (as label vectors) in place of the belief."""
+    return _experience_from(lambda prev, t: label_vectors(traces.states[:, t], metric), traces, steps, rewards)
+
+
+def simulated_experience(tracker: StateTracker | None, world: str, *, layout: str, traces: int, steps: int,
+                         seed: int, schemes: Sequence[str] = ('paper',)) -> dict[str, Transitions]:
+    """Belief points where the agent will be: ``traces`` random walks of ``steps`` actions from starts
+    uniform over the world (the room's recorded walks hug the walls), their states tracked as at
+    run time (``tracker``; the true pose as label vectors when None), with the rewards of each scheme."""
+    w = get_world(world)
+    sim = simulate_traces(world, traces, steps, layout=layout, seed=seed)
+    first = w.rewards(layout, schemes[0])
+    if tracker is None:
+        base = oracle_experience(sim, steps=steps, rewards=first, metric=w.label_metric)
+    else:
+        base = tracked_experience(tracker, sim, steps=steps, rewards=first)
+    out = {schemes[0]: base}
+    for scheme in schemes[1:]:
+        r, goal = _rewards_along(sim, steps, w.rewards(layout, scheme))
+        out[scheme] = Transitions(base.states, base.actions, r, base.next_states, goal)
+    return out
+
+
+def plan(experience: Transitions, world: str, *, dims: Sequence[int] | None = None, **options: float) -> Policy:
+    """Value iteration on the experience, optionally on a subset of its coordinates."""
+    if dims is not None:
+        d = list(dims)
+        experience = Transitions(experience.states[:, d], experience.actions, experience.rewards,
+                                 experience.next_states[:, d], experience.terminal)
+    w = get_world(world)
+    return value_iteration(experience, n_actions=w.n_actions, allowed=w.allowed, **options)  # type: ignore[arg-type]
+
+
 
 
 @dataclass
@@ -47,7 +122,7 @@ class BestSettings:
     steps: int = 5
     select_episodes: int = 500
     screen: float = 0.2
-    max_steps: int = 100
+    max_steps: int | None = None  # the selection episodes' step cap; None: the world's (room 100, pen 30)
     states: tuple[str, ...] = STATE_KINDS
     rewards: tuple[str, ...] = REWARD_SCHEMES
     neighbours: tuple[int, ...] = (4, 10)
@@ -122,7 +197,7 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
                                             seed=POINTS_SEED + seed, schemes=cfg.rewards)
     screened = {kind: _screen(p, cfg.traces, cfg.screen) for kind, p in points.items()}
     select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
-                  max_steps=cfg.max_steps)
+                  max_steps=cfg.max_steps or get_world(world).max_steps)
 
     planned: dict[tuple[int, int, float], Policy] = {}
 
@@ -160,7 +235,7 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
                                   schemes=cfg.rewards)
     screened = _screen(points, traces, cfg.screen)
     select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
-                  max_steps=cfg.max_steps)
+                  max_steps=cfg.max_steps or get_world(world).max_steps)
 
     planned: dict[tuple[int, int, float], Policy] = {}
 

@@ -10,8 +10,9 @@ each as a subprocess with a deadline. Every outcome is sorted into one of:
 
 ``refused``   non-zero exit, one line on stderr starting with ``error:``, no traceback;
 ``accepted``  exit 0 with exactly the output of the undamaged input (the damage hit nothing used);
-``traceback`` a Python traceback on stderr, or any stderr other than one ``error:`` line (e.g. ``internal
-              error:``, what ``ppsr`` prints for an exception it did not expect);
+``messy``     non-zero exit with a reason, but not in one ``error:`` line (e.g. argparse's usage + error);
+``traceback`` a Python traceback on stderr, or ``internal error:`` (what ``ppsr`` prints for an exception it
+              did not expect);
 ``silent``    exit 0 with output other than the undamaged input's (bad input used without a word);
 ``hang``      still running at the deadline;
 ``crash``     killed by a signal.
@@ -46,7 +47,7 @@ from ppsr_ros.interfaces import typestore  # noqa: E402
 ANY = '*'  # a reference that accepts any output of a zero exit
 #: the sample bag of each world under bags/
 SAMPLE_BAGS = {'room': 'room_paper', 'pen': 'pen'}
-OUTCOMES = ('refused', 'accepted', 'traceback', 'silent', 'hang', 'crash')
+OUTCOMES = ('refused', 'accepted', 'messy', 'traceback', 'silent', 'hang', 'crash')
 MAGIC = b'\x89MCAP0\r\n'
 
 
@@ -137,7 +138,9 @@ def classify(result: Result, reference: str | None) -> str:
     if result.rc == 0:
         return 'accepted' if reference == ANY or normalise(result.stdout) == reference else 'silent'
     lines = [line for line in result.stderr.splitlines() if line.strip()]
-    return 'refused' if len(lines) == 1 and lines[0].startswith('error: ') else 'traceback'  # or 'internal error:'
+    if any(line.startswith('internal error:') for line in lines):
+        return 'traceback'
+    return 'refused' if len(lines) == 1 and lines[0].startswith('error: ') else 'messy'
 
 
 # -- damage -----------------------------------------------------------------------------------------
@@ -532,7 +535,7 @@ def main() -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({'table': table, 'cases': rows}, indent=1) + '\n')
-    bad = sum(total[o] for o in ('traceback', 'silent', 'hang', 'crash'))
+    bad = sum(total[o] for o in ('messy', 'traceback', 'silent', 'hang', 'crash'))
     return 1 if bad else 0
 
 

@@ -156,20 +156,15 @@ def listen(executor: object, name: str, topics: dict[str, tuple[type, str, objec
 
 @pytest.fixture(scope='session')
 def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small P-PSR model, learned from the paper-layout sample bag, whose policy is planned on the
-    non-recursive window state over simulated walks (the best protocol's kind; a few seconds)."""
-    from ppsr_ros.evaluation import plan, simulated_experience
-    from ppsr_ros.learning import PriorPSR
-    from ppsr_ros.model import PsrModel
-    from ppsr_ros.states import StateTracker
+    """A small P-PSR model, learned from the paper-layout sample bag by the one training pipeline, its policy
+    planned by the best protocol on the non-recursive window state over simulated walks (a few seconds)."""
+    from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
-    traces = make_traces(episodes, 7)
-    est = PriorPSR(dim=4, n_basis=400, n_obs_centres=80, max_iter=60).fit(traces)
-    model = PsrModel.from_estimator(est, world='room', layout='paper', sources=[], training={'traces': len(traces)})
-    experience = simulated_experience(StateTracker.from_model(model, 'window'), 'room', layout='paper',
-                                      traces=3000, steps=4, seed=5, schemes=('scaled',))['scaled']
-    model.attach_policy(experience, plan(experience, 'room', neighbours=4, gamma=0.9), plan_traces=3000,
-                        plan_steps=4, protocol='best', state='window', rewards='scaled', points='simulated walks')
+    best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
+                        neighbours=(4,), gammas=(0.9,))
+    model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
+                        n_obs_centres=80, iters=60, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'small_room.npz')

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from ppsr_ros.errors import ModelError
-from ppsr_ros.evaluation import evaluate_agent, oracle_experience, plan, reward_fn, simulate_traces
+from ppsr_ros.evaluation import evaluate_agent, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
 from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.protocols import oracle_experience, plan
 
 GAMMA = 0.9
 

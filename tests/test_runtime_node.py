@@ -14,17 +14,14 @@ pytestmark = pytest.mark.node
 
 @pytest.fixture(scope='module')
 def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from ppsr_ros.evaluation import belief_experience, plan, reward_fn
-    from ppsr_ros.learning import PriorPSR
-    from ppsr_ros.model import PsrModel
+    """A small P-PSR pen model with the paper protocol's policy, by the one training pipeline."""
     from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
     traces = make_traces(episodes, 7)
-    est = PriorPSR(dim=3, n_basis=150, n_obs_centres=12, max_iter=30, label_metric='pen').fit(traces)
-    model = PsrModel.from_estimator(est, world='pen', sources=[], training={'traces': len(traces)})
-    experience = belief_experience(model.make_filter(), traces, steps=3, rewards=reward_fn('pen'))
-    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=3)
+    model = train_model(traces, world='pen', method='ppsr', dim=3, n_basis=150, n_obs_centres=12, iters=30,
+                        protocol='paper', plan_traces=len(traces), plan_steps=3)
     return model.save(tmp_path_factory.mktemp('pen') / 'pen.npz')
 
 

@@ -18,22 +18,18 @@ MAX_STEPS = 15
 
 @pytest.fixture(scope='module')
 def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A P-PSR pen model with a policy, learned from the pen sample bag (a second or two)."""
-    from ppsr_ros.evaluation import plan, reward_fn, tracked_experience
-    from ppsr_ros.learning import PriorPSR
-    from ppsr_ros.model import PsrModel
-    from ppsr_ros.states import StateTracker
+    """A P-PSR pen model with a policy, learned from the pen sample bag by the one training pipeline; the
+    best protocol on the window-filter state (Eq. 15 over the last k steps), so the live path is checked on
+    it too (a few seconds)."""
+    from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
-    traces = make_traces(episodes, 7)
-    est = PriorPSR(dim=4, n_basis=342, n_obs_centres=12, max_iter=60, label_metric='pen').fit(traces)
-    model = PsrModel.from_estimator(est, world='pen', layout=None, sources=[], training={'traces': len(traces)})
-    # the window-filter state (Eq. 15 over the last k steps), so the live path is checked on it too
-    tracker = StateTracker.from_model(model, 'window-filter')
-    experience = tracked_experience(tracker, traces, steps=5, rewards=reward_fn('pen'))
-    model.attach_policy(experience, plan(experience, 'pen'), plan_traces=len(traces), plan_steps=5,
-                        protocol='best', state='window-filter', rewards='paper', points='training traces')
+    best = BestSettings(traces=2000, steps=5, select_episodes=20, states=('window-filter',), rewards=('paper',),
+                        neighbours=(10,), gammas=(0.95,))
+    model = train_model(make_traces(episodes, 7), world='pen', method='ppsr', dim=4, n_basis=342, n_obs_centres=12,
+                        iters=60, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'pen.npz')
 
 
