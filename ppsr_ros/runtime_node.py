@@ -271,7 +271,7 @@ class RuntimeNode(Node):
         self.get_logger().warning(f'rejected observation ({kind}): {why}; rejected so far {self.rejected}',
                                   throttle_duration_sec=_THROTTLE_S)
 
-    def _on_observation(self, msg: Any) -> None:
+    def _take(self, msg: Any) -> None:
         try:
             obs = self.record.observation(msg)  # the world record's checks, as when training from a bag
         except BadObservation as exc:
@@ -279,6 +279,13 @@ class RuntimeNode(Node):
         # the goal test on the image as it came, on this thread: cheap, and exact
         self._accept(stamp_ns(msg.header.stamp), obs, self.goal_in_view is not None and self.goal_in_view(obs))
         return None
+
+    def _on_observation(self, msg: Any) -> None:
+        self._take(msg)
+        # a flood of messages can keep the executor from running the timer for seconds (the events queue
+        # ahead of it): every message also checks the deadlines, so a lost observation is asked for again
+        # on time however busy the topic is
+        self._tick()
 
     def _accept(self, stamp: int, obs: np.ndarray, goal: bool) -> None:
         with self._lock:

@@ -16,7 +16,8 @@ Checked and printed:
 * the runtime went on: it is stopped (SIGINT, exit 0 expected) only once the flood is sent and it has
   finished ``--episodes`` episodes (lost observations are asked for again, then the episode ends as
   failed: ``resent``, ``timed_out`` from its report);
-* the longest wait between two of its actions while an episode ran, against its observation timeout;
+* the longest wait between two steps of an episode on the runtime's own clock (the actions' stamps),
+  against ``observation_timeout`` x (``observation_retries`` + 1);
 * its resident memory before and after the flood.
 
 ``tests/test_flood.py`` runs it small inside ``make test``.
@@ -61,11 +62,13 @@ class FloodResult:
         return bad
 
     def longest_wait_s(self) -> float:
-        """The longest time between two consecutive actions of the same episode."""
-        by_episode: dict[int, list[float]] = {}
-        for episode, _, _, seen in self.actions:
-            by_episode.setdefault(episode, []).append(seen)
-        gaps = [b - a for times in by_episode.values() for a, b in zip(times, times[1:], strict=False)]
+        """The longest time, on the runtime's clock (the actions' stamps), between one action of an episode and
+        the next step's: a lost observation makes it wait ``observation_timeout`` per request, at most
+        ``observation_retries + 1`` times."""
+        stamps: dict[tuple[int, int], int] = {}
+        for episode, step, stamp, _ in self.actions:
+            stamps.setdefault((episode, step), stamp)  # a request sent again keeps its stamp
+        gaps = [(stamps[(e, s + 1)] - t) / 1e9 for (e, s), t in stamps.items() if (e, s + 1) in stamps]
         return max(gaps, default=0.0)
 
 
@@ -210,11 +213,12 @@ def main() -> int:
           f'resent {r.report.get("resent")}, timed out {r.report.get("timed_out")}, '
           f'rejected {r.report.get("rejected")}')
     print(f'actions without a solicited observation that reached the runtime: {len(uncaused)} {uncaused[:5]}')
-    print(f'longest wait between two actions of an episode: {r.longest_wait_s():.3f} s '
-          f'(observation_timeout {args.timeout} s)')
+    print(f'longest wait between two steps of an episode (runtime clock): {r.longest_wait_s():.3f} s; '
+          f'observation_timeout {args.timeout} s x (3 retries + 1) = {4 * args.timeout:.1f} s')
     if rss:
         print(f'runtime resident memory: {rss[0] / 1024:.1f} MiB at the flood\'s start, max {max(rss) / 1024:.1f}, '
-              f'last {rss[-1] / 1024:.1f} MiB ({len(rss)} samples)')
+              f'last {rss[-1] / 1024:.1f} MiB; by images sent: '
+              + ', '.join(f'{n // 1000}k {kb / 1024:.1f}' for n, kb in r.rss_kb[::max(1, len(r.rss_kb) // 8)]))
     return 0 if r.returncode == 0 and not uncaused else 1
 
 
