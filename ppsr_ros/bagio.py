@@ -416,14 +416,16 @@ def _check_mcap(file: Path) -> None:
         raise BagError(f'{file}: corrupt MCAP file ({one_line(exc)})') from exc
 
 
-def _scan_mcap(file: Path) -> dict[str, int]:
-    """Read every record of an MCAP file, checking the chunk checksums: messages per topic.
+def _scan_mcap(file: Path) -> dict[str, tuple[int, str]]:
+    """Read every record of an MCAP file, checking the chunk checksums: (messages, type) per topic.
 
     Raises:
         BagError: naming the file and the byte where reading stopped.
     """
     counts: dict[int, int] = {}
     channels: dict[int, str] = {}
+    schemas: dict[int, str] = {}
+    types: dict[str, str] = {}
     with open(file, 'rb') as f:
         try:
             reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True,
@@ -433,20 +435,24 @@ def _scan_mcap(file: Path) -> dict[str, int]:
                     counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
+                    types[record.topic] = schemas.get(record.schema_id, '')
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record.name
         except Exception as exc:  # noqa: BLE001 -- mcap, zstd and lz4 raise assorted types on bad data
             raise BagError(f'{file}: damaged MCAP data near byte {f.tell()} ({type(exc).__name__}: '
                            f'{one_line(exc, 120)}); try: ppsr recover') from exc
     if set(counts) - set(channels):
         raise BagError(f'{file}: messages on channels {sorted(set(counts) - set(channels))} that are not declared')
-    topics: dict[str, int] = {}
+    topics: dict[str, tuple[int, str]] = {topic: (0, msgtype) for topic, msgtype in types.items()}
     for cid, n in counts.items():
-        topics[channels[cid]] = topics.get(channels[cid], 0) + n
+        count, msgtype = topics[channels[cid]]
+        topics[channels[cid]] = (count + n, msgtype)
     return topics
 
 
 def check_bag(path: str | os.PathLike[str]) -> BagInfo:
     """A bag checked through: its metadata, each file's footer and summary, every record and chunk checksum,
-    and the messages per topic against ``metadata.yaml``.
+    and the messages and type of each topic against ``metadata.yaml``.
 
     Raises:
         BagError: naming the file and what is wrong (and where, for damaged data).
@@ -455,8 +461,11 @@ def check_bag(path: str | os.PathLike[str]) -> BagInfo:
     found: dict[str, int] = {}
     for f in info.files:
         _check_mcap(info.path / f)
-        for topic, n in _scan_mcap(info.path / f).items():
+        for topic, (n, msgtype) in _scan_mcap(info.path / f).items():
             found[topic] = found.get(topic, 0) + n
+            declared = info.topics.get(topic)
+            if declared is not None and msgtype and declared.type != msgtype:
+                raise BagError(f'{info.path / f}: {topic} is {declared.type} in {METADATA} but {msgtype} in the file')
     for name, t in info.topics.items():
         if found.get(name, 0) != t.count:
             raise BagError(f'{info.path}: {METADATA} says {t.count} messages on {name}, the files hold '

@@ -375,7 +375,14 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f'  {t.name:40s} {t.type:36s} {t.count:8d}')
     if info.custom:
         print('recorded:  ' + ', '.join(f'{k} {v}' for k, v in sorted(info.custom.items())))
-    print('checked:   every record and chunk checksum, counts as in metadata.yaml')
+    from ppsr_ros.worlds import WORLDS
+
+    world = info.custom.get('world')
+    if world and world not in WORLDS:
+        known = ', '.join(sorted(WORLDS))
+        print(f'note:      recorded in world {world!r:.40}, which this ppsr_ros does not know ({known}); '
+              'ppsr train refuses it')
+    print('checked:   every record and chunk checksum; counts and types as in metadata.yaml')
     return 0
 
 

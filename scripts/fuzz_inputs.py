@@ -127,8 +127,9 @@ def normalise(text: str) -> str:
     return re.sub(r'/tmp/\S+', '<path>', text)  # the damaged copy's path and the original's
 
 
-def classify(result: Result, reference: str | None) -> str:
-    """Sort one run into :data:`OUTCOMES` (``reference``: the undamaged input's normalised stdout)."""
+def classify(result: Result, reference: str | None, must_say: str = '') -> str:
+    """Sort one run into :data:`OUTCOMES` (``reference``: the undamaged input's normalised stdout; ``must_say``:
+    words that make a zero exit an accepted one)."""
     if result.outcome == 'hang':
         return 'hang'
     if result.rc is not None and result.rc < 0:
@@ -136,6 +137,8 @@ def classify(result: Result, reference: str | None) -> str:
     if 'Traceback (most recent call last)' in result.stderr:
         return 'traceback'
     if result.rc == 0:
+        if must_say and must_say in result.stdout:
+            return 'accepted'
         return 'accepted' if reference == ANY or normalise(result.stdout) == reference else 'silent'
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     if any(line.startswith('internal error:') for line in lines):
@@ -203,6 +206,7 @@ class Case:
     name: str
     args: list[str]
     reference: str | None = None   # normalised stdout of the undamaged input, when accepting is allowed
+    must_say: str = ''             # or: accepted when the output says this (the input's problem, in words)
 
 
 def build_cases(work: Path, rng: random.Random, per_class: int) -> Iterator[Case]:
@@ -257,7 +261,9 @@ def build_cases(work: Path, rng: random.Random, per_class: int) -> Iterator[Case
         bag = fresh(room)
         (bag / 'metadata.yaml').write_text(yaml.safe_dump(doc))
         for c in bag_cases('metadata.yaml wrong fields', bag):
-            yield Case(c.klass, f'{c.name}: {name}', c.args, c.reference if name == 'unknown type' else None)
+            # info describes a bag of an unknown world, saying so; train refuses it
+            yield Case(c.klass, f'{c.name}: {name}', c.args, c.reference if name == 'unknown type' else None,
+                       'does not know' if name == 'custom world moon' and c.name == 'info' else '')
     store = typestore()
 
     def content(name: str, world: str, edit: Callable | None = None, retype: dict | None = None) -> Iterator[Case]:
@@ -511,7 +517,7 @@ def main() -> int:
             if args.only and not any(part in case.klass for part in args.only):
                 continue
             result = ppsr(case.args, timeout=120.0)
-            outcome = classify(result, case.reference)
+            outcome = classify(result, case.reference, case.must_say)
             table.setdefault(case.klass, dict.fromkeys(OUTCOMES, 0))[outcome] += 1
             last = (result.stderr.strip().splitlines() or [''])[-1]
             rows.append({'class': case.klass, 'case': case.name, 'outcome': outcome, 'rc': result.rc,
