@@ -7,11 +7,10 @@
   <maintainer email="ppsr-ros@example.com">ppsr_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- what the code imports (ppsr_ros/, sim_nodes/) -->
   <depend>rclpy</depend>
   <depend>ppsr_msgs</depend>
-  <depend>std_msgs</depend>
   <depend>sensor_msgs</depend>
-  <depend>std_srvs</depend>
   <depend>builtin_interfaces</depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -19,11 +18,14 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
   <!-- Not in rosdep's base keys on every distribution: install with pip (see README). -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

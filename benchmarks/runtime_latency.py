@@ -65,6 +65,7 @@ class Subject:
         from ppsr_ros.qos import RELIABLE, SENSOR
         from sim_nodes.room import RoomEnv
 
+        self.node = node
         self.pub = node.create_publisher(Image, f'{ns}/camera/image_raw', SENSOR)
         self.got: list[tuple[float, object]] = []
         node.create_subscription(Action, f'{ns}/action', lambda m: self.got.append((time.perf_counter(), m)),
@@ -83,6 +84,9 @@ class Subject:
     def _on_reset(self, req, resp):  # noqa: ANN001, ANN202
         self.resets += 1
         resp.success, resp.episode = True, self.resets
+        now = self.node.get_clock().now()
+        resp.header.stamp = now.to_msg()  # the stamp the episode's first image will carry
+        self.stamp = now.nanoseconds
         return resp
 
     def ready(self) -> bool:
@@ -139,7 +143,7 @@ def measure(steps: int, model: str, workdir: Path) -> tuple[list[float], list[fl
             executor.spin_once(timeout_sec=0.05)
         time.sleep(0.5)
         echo, runtime = subjects
-        runtime.stamp = node.get_clock().now().nanoseconds  # the episode's first image: after the reset
+        # the runtime's first image carries the stamp its reset's answer announced (set in _on_reset)
         for i in range(steps + 20):
             if not all(s.step(executor) for s in (subjects if i % 2 == 0 else subjects[::-1])):
                 break

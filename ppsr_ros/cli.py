@@ -120,7 +120,7 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    """Start sim + recorder + explorer as real nodes and record ``--traces`` episodes."""
+    """Start sim + recorder + explorer as real nodes and record ``--episodes`` episodes."""
     out = Path(args.out)
     if out.exists():
         raise UsageError(f'{out}: exists; refusing to overwrite a bag')
@@ -168,14 +168,14 @@ def cmd_record(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         start('sim', _node_cmd(sim_module, namespace, sim_params))
-        custom = {'world': args.world, 'layout': layout, 'seed': args.seed, 'episodes': args.traces,
+        custom = {'world': args.world, 'layout': layout, 'seed': args.seed, 'episodes': args.episodes,
                   'steps': args.steps}
         start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
             'output': str(partial), 'file_stem': out.name, 'topics': topics, 'max_file_bytes': args.split_bytes,
             'max_file_seconds': args.split_seconds,
             'custom_data': '[' + ', '.join(f"'{k}={v}'" for k, v in custom.items()) + ']'}))
         explorer = start('explorer', _node_cmd('sim_nodes.explorer_node', namespace, {
-            'episodes': args.traces, 'steps': args.steps, 'seed': args.seed + 1,
+            'episodes': args.episodes, 'steps': args.steps, 'seed': args.seed + 1,
             'wait_for_subscribers': 1, 'observation_topic': obs_topic, 'progress': 'true',
             'rate': args.rate}), pipe=True)
         done = [0]
@@ -187,7 +187,7 @@ def cmd_record(args: argparse.Namespace) -> int:
                 if text.startswith('progress '):
                     done[0] = int(text.split()[1].split('/')[0])
                     if not args.quiet:
-                        _progress(done[0], args.traces, started, 'recording')
+                        _progress(done[0], args.episodes, started, 'recording')
                 else:
                     logs['explorer'].write(line)
 
@@ -224,7 +224,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     shutil.rmtree(log_dir, ignore_errors=True)
 
     info = bag_info(out)
-    print(f'recorded {args.traces} episodes x {args.steps} steps into {out} '
+    print(f'recorded {args.episodes} episodes x {args.steps} steps into {out} '
           f'({info.message_count} messages, {time.monotonic() - started:.1f} s)')
     return 0
 
@@ -444,30 +444,39 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--debug', action='store_true', help='show the traceback of any failure')
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
-    rec = sub.add_parser('record', help='record random-exploration episodes with the real nodes')
-    rec.add_argument('--world', choices=worlds, required=True)
-    rec.add_argument('--traces', type=COUNT, required=True, help='number of episodes')
+    def verb(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + '.')
+
+    rec = verb('record', 'record random-exploration episodes with the real nodes')
+    rec.add_argument('--world', choices=worlds, required=True, help='which simulator to record')
+    rec.add_argument('--episodes', '--traces', dest='episodes', type=COUNT, required=True,
+                     help='episodes to record (--traces is the old name)')
     rec.add_argument('--out', required=True, help='bag directory to create (must not exist)')
     rec.add_argument('--steps', type=COUNT, default=20, help='actions per episode (default 20)')
-    rec.add_argument('--layout', choices=layouts, default='paper', help='room layout')
+    rec.add_argument('--layout', choices=layouts, default='paper', help='room layout (default paper)')
     rec.add_argument('--seed', type=SEED, default=0, help='seed of the starts and the explorer (default 0)')
     rec.add_argument('--noise', type=_number(0.0), default=None, help='sensor noise (world default if omitted)')
-    rec.add_argument('--rate', type=_number(0.0), default=0.0, help='max actions per second (0 = as fast as possible)')
+    rec.add_argument('--rate', type=_number(0.0), default=0.0,
+                     help='max actions per second (default 0: as fast as the simulator answers)')
     rec.add_argument('--namespace', type=_namespace, default='', help='node namespace (default /room or /pen)')
-    rec.add_argument('--split-bytes', type=COUNT0, default=0, help='split .mcap files at this size')
-    rec.add_argument('--split-seconds', type=_number(0.0), default=0.0, help='split .mcap files at this duration')
+    rec.add_argument('--split-bytes', type=COUNT0, default=0,
+                     help='split .mcap files at this many bytes (default 0: never)')
+    rec.add_argument('--split-seconds', type=_number(0.0), default=0.0,
+                     help='split .mcap files at this many seconds of data (default 0: never)')
     rec.add_argument('--log-dir', default='', help='where the nodes log (default next to the bag)')
     rec.add_argument('--quiet', action='store_true', help='no progress bar')
     rec.set_defaults(func=cmd_record)
 
-    train = sub.add_parser('train', help='learn a spectral TPSR or a P-PSR from bags')
+    train = verb('train', 'learn a spectral TPSR or a P-PSR from bags and plan its policy')
     train.add_argument('bags', nargs='+', metavar='BAG')
     train.add_argument('--method', choices=['spectral', 'ppsr'], required=True)
     train.add_argument('--dim', type=COUNT, default=5, help='state dimension d (default 5)')
     train.add_argument('--out', required=True, help='model file to write (.npz)')
     train.add_argument('--world', choices=worlds, default=None, help='default: from the bags')
     train.add_argument('--k', type=COUNT, default=3, help='history/test length; traces have 2k+1 steps (default 3)')
-    train.add_argument('--traces', type=COUNT0, default=0, help='use at most this many traces (0 = all)')
+    train.add_argument('--traces', type=COUNT0, default=0,
+                       help='training traces (windows of 2k+1 steps cut from the episodes) to use at most '
+                            '(default 0: all)')
     train.add_argument('--basis', type=COUNT0, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
     train.add_argument('--obs-centres', type=COUNT0, default=0, help='observation centres (default 500 room / 12 pen)')
     train.add_argument('--m', type=COUNT, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
@@ -497,9 +506,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument('--quiet', action='store_true', help='no progress bar')
     train.set_defaults(func=cmd_train)
 
-    ev = sub.add_parser('evaluate', help='closed-loop evaluation with the random agent and the oracle')
+    ev = verb('evaluate', 'closed-loop evaluation of models beside the optimum, the random agent and the oracle')
     ev.add_argument('models', nargs='+', metavar='MODEL')
-    ev.add_argument('--episodes', type=COUNT, default=10000, help='random start poses (default 10000)')
+    ev.add_argument('--episodes', type=COUNT, default=1000,
+                    help='random start poses (default 1000, a few seconds; the reported results use 10000)')
     ev.add_argument('--seed', type=SEED, default=0, help='seed of the start poses (default 0)')
     ev.add_argument('--max-steps', type=COUNT, default=100, help='step cap per episode (default 100)')
     ev.add_argument('--layout', choices=layouts, default=None, help="default: the models' layout")
@@ -511,11 +521,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument('--figures', default='', help='write PNG figures into this folder')
     ev.set_defaults(func=cmd_evaluate)
 
-    info = sub.add_parser('info', help='what is inside a bag or a model file')
+    info = verb('info', 'check a bag through and say what is inside it, or what a model file holds')
     info.add_argument('path')
     info.set_defaults(func=cmd_info)
 
-    recover = sub.add_parser('recover', help="rebuild a killed recorder's bag")
+    recover = verb('recover', "rebuild the index and metadata of a killed recorder's bag")
     recover.add_argument('path')
     recover.set_defaults(func=cmd_recover)
     return parser

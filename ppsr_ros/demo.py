@@ -159,7 +159,7 @@ def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any],
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='ppsr demo', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog='python -m ppsr_ros.demo', description=__doc__.splitlines()[0])
     parser.add_argument('--preset', choices=sorted(PRESETS), default=os.environ.get('PRESET') or 'default')
     parser.add_argument('--out', default='results/demo')
     parser.add_argument('--seed', type=int, default=0)
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with _stage('1/5 record room episodes (room_sim + explorer + recorder over DDS)') as s:
             bag = work / 'room_bag'
-            _run(ppsr + ['record', '--world', 'room', '--traces', str(cfg['episodes']), '--steps', str(cfg['steps']),
+            _run(ppsr + ['record', '--world', 'room', '--episodes', str(cfg['episodes']), '--steps', str(cfg['steps']),
                          '--seed', str(args.seed), '--out', str(bag)])
         timings['record'] = s.seconds
         models = {}

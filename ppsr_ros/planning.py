@@ -58,9 +58,9 @@ class _Lookup:
     ties are broken -- the thousands of transitions that start at the average initial state are one
     point whose value is the mean over all of them, not over an arbitrary ten.
 
-    The search itself is the exact brute-force scan of :mod:`ppsr_ros._kernels` (equal distances go
-    to the lower point index), one compiled row function for a single live belief and for the
-    evaluation's batches alike, so both choose the same neighbours bit for bit.
+    The search itself is the exact k-d tree search of :mod:`ppsr_ros._kernels` (depth first, nearer
+    child first; equal distances go to the lower point index), one compiled row function for a single
+    live belief and for the evaluation's batches alike, so both choose the same neighbours bit for bit.
     """
 
     def __init__(self, points: FloatArray, actions: NDArray[np.int64], scale: FloatArray, n_actions: int,

@@ -287,7 +287,7 @@ RANGES = {
     ('train', '--neighbours'): (1, math.inf, True), ('train', '--plan-traces'): (1, math.inf, True),
     ('train', '--gamma'): (0.0, 1.0, False), ('evaluate', '--episodes'): (1, math.inf, True),
     ('evaluate', '--max-steps'): (1, math.inf, True), ('evaluate', '--seed'): (0, 2**32 - 1, True),
-    ('record', '--traces'): (1, math.inf, True), ('record', '--split-bytes'): (0, math.inf, True),
+    ('record', '--episodes'): (1, math.inf, True), ('record', '--split-bytes'): (0, math.inf, True),
     ('record', '--rate'): (0.0, math.inf, False), ('record', '--noise'): (0.0, math.inf, False),
 }
 _REQUIRED = {'train': ['BAG', '--method', 'ppsr', '--out', 'm.npz'], 'evaluate': ['M.npz'],
@@ -301,8 +301,8 @@ _REQUIRED = {'train': ['BAG', '--method', 'ppsr', '--out', 'm.npz'], 'evaluate':
 def test_a_command_line_value_is_refused_or_inside_its_range(option: tuple[str, str], text: str) -> None:
     command, flag = option
     argv = [command, *_REQUIRED[command], f'{flag}={text}']
-    if command == 'record' and flag != '--traces':
-        argv += ['--traces', '1']
+    if command == 'record' and flag != '--episodes':
+        argv += ['--episodes', '1']
     try:
         args = build_parser().parse_args(argv)
     except UsageError as exc:

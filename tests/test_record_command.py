@@ -23,14 +23,14 @@ def _children_alive(ppid_marker: str) -> list[str]:
 
 def test_record_writes_n_episodes(tmp_path: Path) -> None:
     out = tmp_path / 'bags' / 'small'
-    done = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--traces', '4', '--steps', '5',
+    done = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '4', '--steps', '5',
                            '--out', str(out), '--namespace', '/rec_cmd_pen', '--quiet'],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     episodes, report = load_episodes([out], 'pen')
     assert len(episodes) == 4 and report.steps == 20 and report.problems == []
     assert not (tmp_path / 'bags' / 'small.partial').exists()
-    again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--traces', '1', '--out', str(out)],
+    again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '1', '--out', str(out)],
                            capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and 'refusing to overwrite' in again.stderr
     assert bag_info(out).message_count == 4 * 5 * 3 + 4 * 2
@@ -39,7 +39,7 @@ def test_record_writes_n_episodes(tmp_path: Path) -> None:
 def test_ctrl_c_stops_everything_and_marks_the_bag_partial(tmp_path: Path) -> None:
     out = tmp_path / 'interrupted'
     marker = str(out)
-    proc = subprocess.Popen([str(BIN / 'ppsr'), 'record', '--world', 'room', '--traces', '100000',
+    proc = subprocess.Popen([str(BIN / 'ppsr'), 'record', '--world', 'room', '--episodes', '100000',
                              '--out', str(out), '--namespace', '/rec_cmd_int', '--quiet'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
