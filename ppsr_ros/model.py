@@ -213,8 +213,9 @@ def load_model(path: str | os.PathLike[str]) -> PsrModel:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, struct.error, KeyError,
             UnicodeDecodeError, NotImplementedError) as exc:  # what numpy and zipfile raise on damaged data
         what = f'member {member!r}' if member else 'archive'
-        raise ModelError(f'{path}: damaged or not a ppsr_ros model file ({what}: {type(exc).__name__}: '
-                         f'{one_line(exc, 120)})') from exc
+        kind = 'zlib' if isinstance(exc, zlib.error) else type(exc).__name__
+        raise ModelError(f'{path}: damaged or not a ppsr_ros model file ({what}: {kind}: {one_line(exc, 120)})'
+                         ) from exc
     if 'meta' not in contents:
         raise ModelError(f'{path}: not a ppsr_ros model file (no meta)')
     try:
