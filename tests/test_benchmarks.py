@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-pytestmark = [pytest.mark.slow, pytest.mark.topic]
+# the quick benchmarks take about 2.5 minutes idle and longer with the cores busy: their own deadline (600 s)
+# bounds them, not the suite's default per-test timeout
+pytestmark = [pytest.mark.slow, pytest.mark.topic, pytest.mark.timeout(900)]
 
 
 def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path) -> None:

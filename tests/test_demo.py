@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from conftest import wait_for
 
-pytestmark = [pytest.mark.topic, pytest.mark.slow]
+pytestmark = [pytest.mark.topic, pytest.mark.slow, pytest.mark.timeout(900)]  # the demo has its own deadlines
 
 
 def _session(sid: int) -> list[str]:
