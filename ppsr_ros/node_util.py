@@ -15,9 +15,58 @@ from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
-__all__ = ['import_type', 'run_node', 'stamp_ns', 'time_from_ns']
+__all__ = ['declare', 'import_type', 'run_node', 'stamp_ns', 'time_from_ns']
 
 N = TypeVar('N', bound=Node)
+
+
+def declare(node: Node, name: str, default: Any, description: str, *, low: float | None = None,
+            high: float | None = None, choices: tuple[str, ...] = ()) -> Any:
+    """Declare a read-only parameter with its description and range; its value (None when declared by type
+    and not given).
+
+    Every parameter is read once, when the node starts: a descriptor marks it read-only, so ``ros2 param
+    set`` is refused ("Trying to set a read-only parameter") instead of accepted and ignored, and
+    ``ros2 param describe`` shows the description, range and choices. ``default`` may be a value or a
+    ``rclpy.parameter.Parameter.Type`` (no default).
+
+    Raises:
+        PpsrError: for a given value of the wrong type, out of range, not finite or not one of ``choices``.
+    """
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterUninitializedException,
+    )
+    from rclpy.parameter import Parameter
+
+    descriptor = ParameterDescriptor(description=description, read_only=True)
+    if choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(choices)
+    integer = (isinstance(default, int) and not isinstance(default, bool)) or default == Parameter.Type.INTEGER
+    if low is not None or high is not None:
+        if integer:
+            descriptor.integer_range = [IntegerRange(from_value=int(low if low is not None else -(2**63)),
+                                                     to_value=int(high if high is not None else 2**63 - 1), step=1)]
+        else:
+            big = sys.float_info.max
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(low if low is not None else -big), to_value=float(high if high is not None else big),
+                step=0.0)]
+    try:
+        value = node.declare_parameter(name, default, descriptor).value
+    except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+        raise PpsrError(f'parameter {name}: {" ".join(str(exc).split())}') from exc
+    except ParameterUninitializedException:
+        return None
+    if value is None:
+        return None
+    if isinstance(value, float) and (low is not None or high is not None) and value != value:
+        raise PpsrError(f'parameter {name}: NaN is not a valid value')
+    if choices and value not in choices:
+        raise PpsrError(f'parameter {name} must be one of {", ".join(choices)}, got {value!r}')
+    return value
 
 
 def import_type(name: str) -> Any:

@@ -23,7 +23,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ppsr_ros.bagio import BagWriter, qos_dict
 from ppsr_ros.errors import BagError, PpsrError
-from ppsr_ros.node_util import import_type, run_node
+from ppsr_ros.node_util import declare, import_type, run_node
 from ppsr_ros.qos import compatible_subscription_qos
 
 __all__ = ['RecorderNode', 'main']
@@ -46,15 +46,19 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('output', '')
-        self.declare_parameter('topics', DEFAULT_TOPICS)
-        self.declare_parameter('max_file_bytes', 0)
-        self.declare_parameter('max_file_seconds', 0.0)
-        self.declare_parameter('flush_period', 0.5)
-        self.declare_parameter('compression', 'zstd')
-        self.declare_parameter('chunk_bytes', 1 << 20)
-        self.declare_parameter('file_stem', '')
-        self.declare_parameter('custom_data', Parameter.Type.STRING_ARRAY)
+        declare(self, 'output', '', 'the bag directory to create (required; must not exist)')
+        declare(self, 'topics', DEFAULT_TOPICS, 'topics to record; relative names resolve in the node namespace')
+        declare(self, 'max_file_bytes', 0, 'start a new .mcap file past this many bytes (0: never)', low=0)
+        declare(self, 'max_file_seconds', 0.0,
+                'start a new .mcap file past this many seconds of data (0: never)', low=0.0)
+        declare(self, 'flush_period', 0.5,
+                'seconds between flushes of the chunk in progress (a SIGKILL loses at most this much)',
+                low=0.001, high=1.0)
+        declare(self, 'compression', 'zstd', 'MCAP chunk compression', choices=('zstd', 'lz4', 'none'))
+        declare(self, 'chunk_bytes', 1 << 20, 'MCAP chunk size before compression, bytes', low=1)
+        declare(self, 'file_stem', '', '.mcap files are named <file_stem>_<i>.mcap (default: the bag directory name)')
+        declare(self, 'custom_data', Parameter.Type.STRING_ARRAY,
+                'key=value strings: the bag custom_data, kept in every file')
         output = str(self.get_parameter('output').value)
         if not output:
             raise PpsrError('parameter output (the bag directory to create) is required')

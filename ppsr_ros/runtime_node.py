@@ -47,7 +47,7 @@ from rclpy.parameter import Parameter
 
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
-from ppsr_ros.node_util import import_type, run_node, stamp_ns
+from ppsr_ros.node_util import declare, import_type, run_node, stamp_ns
 from ppsr_ros.qos import RELIABLE, SENSOR
 from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
@@ -71,15 +71,19 @@ class RuntimeNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('belief_runtime', **kwargs)
-        self.declare_parameter('model', '')
-        self.declare_parameter('episodes', 0)
-        self.declare_parameter('max_steps', 100)
-        self.declare_parameter('start_states', Parameter.Type.DOUBLE_ARRAY)  # unset: the sim's start policy
-        self.declare_parameter('stop_at_goal', True)
-        self.declare_parameter('reset_timeout', 5.0)
-        self.declare_parameter('wait_for_subscribers', 0)
-        self.declare_parameter('observation_timeout', 1.0)
-        self.declare_parameter('observation_retries', 3)
+        declare(self, 'model', '', 'the model file (.npz) to load (required)')
+        declare(self, 'episodes', 0, 'episodes to run, then exit (0: until stopped)', low=0)
+        declare(self, 'max_steps', 100, 'actions per episode at most', low=1)
+        declare(self, 'start_states', Parameter.Type.DOUBLE_ARRAY,
+                'flat list of start states, one per episode, cycled (unset: the simulator start policy)')
+        declare(self, 'stop_at_goal', True, 'end an episode when the goal is in view (room)')
+        declare(self, 'reset_timeout', 5.0,
+                'seconds to wait for a reset and its first observation before resetting again', low=0.001)
+        declare(self, 'wait_for_subscribers', 0, 'start once action has this many subscribers', low=0)
+        declare(self, 'observation_timeout', 1.0,
+                'seconds to wait for the observation of an action before asking again', low=0.001)
+        declare(self, 'observation_retries', 3,
+                'times an action is sent again before the episode ends as failed', low=0)
         path = str(self.get_parameter('model').value)
         if not path:
             raise PpsrError('parameter model (the model file) is required')

@@ -17,7 +17,7 @@ from ppsr_msgs.srv import Reset
 from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
-from ppsr_ros.node_util import run_node
+from ppsr_ros.node_util import declare, run_node
 from ppsr_ros.qos import RELIABLE
 
 __all__ = ['ExplorerNode', 'main']
@@ -35,15 +35,15 @@ class ExplorerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('explorer', **kwargs)
-        self.declare_parameter('episodes', 10)
-        self.declare_parameter('steps', 20)
-        self.declare_parameter('seed', 0)
-        self.declare_parameter('rate', 0.0)
-        self.declare_parameter('n_actions', 6)
-        self.declare_parameter('resend_timeout', 1.0)
-        self.declare_parameter('wait_for_subscribers', 0)
-        self.declare_parameter('observation_topic', '')
-        self.declare_parameter('progress', False)
+        declare(self, 'episodes', 10, 'episodes to run, then exit', low=1)
+        declare(self, 'steps', 20, 'actions per episode', low=1)
+        declare(self, 'seed', 0, 'seed of the random actions', low=0)
+        declare(self, 'rate', 0.0, 'actions per second at most (0: as fast as the simulator answers)', low=0.0)
+        declare(self, 'n_actions', 6, 'actions to draw from', low=1, high=255)
+        declare(self, 'resend_timeout', 1.0, 'seconds before an unanswered action or reset is sent again', low=0.001)
+        declare(self, 'wait_for_subscribers', 0, 'start once ground_truth has this many other subscribers', low=0)
+        declare(self, 'observation_topic', '', 'also wait for a subscriber of this topic ('' none)')
+        declare(self, 'progress', False, 'print progress k/N on stdout after each episode')
         self.progress = bool(self.get_parameter('progress').value)
         self.episodes = int(self.get_parameter('episodes').value)
         self.steps = int(self.get_parameter('steps').value)

@@ -7,7 +7,7 @@ from typing import Any
 from sensor_msgs.msg import Image
 
 from ppsr_ros.errors import PpsrError
-from ppsr_ros.node_util import run_node
+from ppsr_ros.node_util import declare, run_node
 from sim_nodes.room import IMAGE_SIZE, LAYOUTS, RoomEnv
 from sim_nodes.sim_node import SimNode
 
@@ -26,7 +26,7 @@ class RoomSimNode(SimNode):
         super().__init__('room_sim', **kwargs)
 
     def make_env(self, *, seed: int, noise: float) -> RoomEnv:
-        self.declare_parameter('layout', 'paper')
+        declare(self, 'layout', 'paper', 'room layout', choices=tuple(sorted(LAYOUTS)))
         self._layout = str(self.get_parameter('layout').value)
         if self._layout not in LAYOUTS:
             raise PpsrError(f'parameter layout must be one of {sorted(LAYOUTS)}, got {self._layout!r}')

@@ -18,6 +18,7 @@ from ppsr_msgs.srv import Reset
 from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
+from ppsr_ros.node_util import declare
 from ppsr_ros.qos import RELIABLE, SENSOR
 
 __all__ = ['SimNode']
@@ -44,11 +45,12 @@ class SimNode(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
-        self.declare_parameter('seed', 0)
-        self.declare_parameter('noise', self.default_noise)
-        self.declare_parameter('start_policy', 'random')
-        self.declare_parameter('start_state', [0.0])
-        self.declare_parameter('frame_id', name)
+        declare(self, 'seed', 0, 'seed of the start states and the sensor noise', low=0)
+        declare(self, 'noise', self.default_noise,
+                'sensor noise standard deviation (room: uint8 units, pen: pressure units)', low=0.0)
+        declare(self, 'start_policy', 'random', 'how an empty reset starts an episode', choices=('random', 'fixed'))
+        declare(self, 'start_state', [0.0], 'the start state of start_policy fixed (room [x, y, theta], pen [angle])')
+        declare(self, 'frame_id', name, 'frame_id of the published headers')
         self._seed = int(self.get_parameter('seed').value)
         noise = float(self.get_parameter('noise').value)
         if not np.isfinite(noise) or noise < 0:
