@@ -1,5 +1,7 @@
 """ament_python build of ppsr_ros (colcon build; pip install -e . in the project's venv)."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = 'ppsr_ros'
@@ -11,6 +13,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),  # a parameter file per node
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,16 +1,20 @@
-"""Every node's parameters through rclpy's parameter services from another process: described with their
-ranges, refused when set at run time (read-only: nothing is applied after start), and a bad value at start
-refused in one line."""
+"""Every node's parameters through rclpy's parameter services from another process: started from its
+parameter file (``config/<exe>.yaml``, which must list exactly what the node declares, with its defaults),
+described with their ranges, refused when set at run time (read-only: nothing is applied after start), and
+a bad value at start refused in one line."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from conftest import spin_until
+import yaml
+from conftest import REPO, spin_until
 
 pytestmark = [pytest.mark.topic]
 
+#: parameters without a default (declared by type; unset has a meaning), so not in the parameter files
+NO_DEFAULT = {'start_states', 'custom_data'}
 #: executable -> (node name, extra arguments, a parameter with a range, its lowest valid value)
 NODES = {
     'room_sim': ('room_sim', [], 'noise', 0.0),
@@ -31,13 +35,14 @@ def test_parameters_are_described_ranged_and_read_only(exe: str, executor, proce
                                                        small_room_model: Path) -> None:
     import rclpy
     from rcl_interfaces.msg import ParameterType
-    from rclpy.parameter import Parameter
+    from rclpy.parameter import Parameter, parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
 
     name, extra, ranged, low = NODES[exe]
     ns = f'/params_{exe}'
     args = [a.format(tmp=tmp_path, model=small_room_model) for a in extra]
-    proc = processes.start(exe, '--ros-args', '-r', f'__ns:={ns}', *args)
+    params_file = REPO / 'config' / f'{exe}.yaml'
+    proc = processes.start(exe, '--ros-args', '-r', f'__ns:={ns}', '--params-file', str(params_file), *args)
     node = rclpy.create_node(f'probe_{exe}', context=executor.context)
     executor.add_node(node)
     client = AsyncParameterClient(node, f'{ns}/{name}')
@@ -45,7 +50,19 @@ def test_parameters_are_described_ranged_and_read_only(exe: str, executor, proce
     assert proc.poll() is None, processes.log(proc)
 
     names = _call(executor, client.list_parameters()).result.names
-    own = [n for n in names if n != 'use_sim_time' and not n.startswith('qos_overrides')]
+    builtin = {'use_sim_time', 'start_type_description_service'}  # every rclpy node has these
+    own = [n for n in names if n not in builtin and not n.startswith('qos_overrides')]
+    defaults = yaml.safe_load(params_file.read_text())['/**']['ros__parameters']
+    assert set(own) == set(defaults) | (NO_DEFAULT & set(own)), (exe, sorted(own), sorted(defaults))
+    given = {a.split(':=')[0] for a in args if ':=' in a}
+    values = _call(executor, client.get_parameters(sorted(defaults))).values
+    for key, value in zip(sorted(defaults), values, strict=True):
+        if key not in given:  # the file's value is the node's default and what it runs with
+            got = parameter_value_to_python(value)
+            assert (list(got) if isinstance(got, (list, tuple)) or hasattr(got, 'tolist') else got) == defaults[key], \
+                (exe, key, got, defaults[key])
+    row = next(line for line in (REPO / 'README.md').read_text().splitlines() if line.startswith(f'| `{exe}` |'))
+    assert all(f'`{key}`' in row for key in own), (exe, [k for k in own if f'`{k}`' not in row])  # README's table
     descriptors = _call(executor, client.describe_parameters(own)).descriptors
     for d in descriptors:
         assert d.description, f'{exe}: {d.name} has no description'

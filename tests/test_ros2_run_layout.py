@@ -61,6 +61,9 @@ def test_marker_and_manifest_installed(workspace: Path) -> None:
     assert (workspace / 'ppsr_ros' / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'ppsr_ros').is_file()
     assert (workspace / 'ppsr_ros' / 'share' / 'ppsr_ros' / 'package.xml').is_file()
     assert (workspace / 'ppsr_msgs' / 'share' / 'ppsr_msgs' / 'msg' / 'Action.msg').is_file()
+    # a parameter file per node, where `ros2 run ... --params-file $(ros2 pkg prefix ppsr_ros)/share/...` finds it
+    installed = sorted(p.name for p in (workspace / 'ppsr_ros' / 'share' / 'ppsr_ros' / 'config').glob('*.yaml'))
+    assert installed == sorted(p.name for p in (REPO / 'config').glob('*.yaml')) == sorted(f'{n}.yaml' for n in NODES)
 
 
 def test_installed_code_is_imported(workspace: Path) -> None:
