@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import re
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -108,17 +106,6 @@ def _node_cmd(module: str, namespace: str, params: dict[str, object]) -> list[st
     return cmd
 
 
-def _stop(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait(timeout=5.0)
-    return int(proc.returncode)
-
-
 def cmd_record(args: argparse.Namespace) -> int:
     """Start sim + recorder + explorer as real nodes and record ``--episodes`` episodes."""
     out = Path(args.out)
@@ -145,16 +132,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     topics = f"['action', 'ground_truth', '{obs_topic}']"
     log_dir = Path(args.log_dir) if args.log_dir else partial.with_name(partial.name + '.logs')
     log_dir.mkdir(parents=True, exist_ok=True)
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    logs = {}
-    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    from ppsr_ros.supervise import Supervisor
 
-    def start(name: str, cmd: list[str], pipe: bool = False) -> subprocess.Popen[bytes]:
-        logs[name] = open(log_dir / f'{name}.log', 'wb')  # noqa: SIM115 (closed below)
-        procs[name] = subprocess.Popen(cmd, stdout=subprocess.PIPE if pipe else logs[name],
-                                       stderr=logs[name], env=env)
-        return procs[name]
-
+    # the nodes stay in this process's group: a terminal's Ctrl-C reaches them too, and whoever supervises
+    # this command (the demo, a test) finds them in its session
+    sup = Supervisor(log_dir, new_session=False)
+    procs = sup.procs
     interrupted = False
     previous = signal.getsignal(signal.SIGINT)
 
@@ -167,17 +150,17 @@ def cmd_record(args: argparse.Namespace) -> int:
     codes: dict[str, int] = {}
     started = time.monotonic()
     try:
-        start('sim', _node_cmd(sim_module, namespace, sim_params))
+        sup.start('sim', _node_cmd(sim_module, namespace, sim_params))
         custom = {'world': args.world, 'layout': layout, 'seed': args.seed, 'episodes': args.episodes,
                   'steps': args.steps}
-        start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
+        sup.start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
             'output': str(partial), 'file_stem': out.name, 'topics': topics, 'max_file_bytes': args.split_bytes,
             'max_file_seconds': args.split_seconds,
             'custom_data': '[' + ', '.join(f"'{k}={v}'" for k, v in custom.items()) + ']'}))
-        explorer = start('explorer', _node_cmd('sim_nodes.explorer_node', namespace, {
+        explorer = sup.start('explorer', _node_cmd('sim_nodes.explorer_node', namespace, {
             'episodes': args.episodes, 'steps': args.steps, 'seed': args.seed + 1,
             'wait_for_subscribers': 1, 'observation_topic': obs_topic, 'progress': 'true',
-            'rate': args.rate}), pipe=True)
+            'rate': args.rate}), pipe_stdout=True)
         done = [0]
 
         def read_progress() -> None:
@@ -189,7 +172,7 @@ def cmd_record(args: argparse.Namespace) -> int:
                     if not args.quiet:
                         _progress(done[0], args.episodes, started, 'recording')
                 else:
-                    logs['explorer'].write(line)
+                    sup.append_log('explorer', line)
 
         reader = threading.Thread(target=read_progress, daemon=True)
         reader.start()
@@ -203,11 +186,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         if not args.quiet:
             sys.stderr.write('\n')
     finally:
-        for name in ('explorer', 'recorder', 'sim'):  # the recorder closes the bag on SIGINT
-            if name in procs:
-                codes[name] = _stop(procs[name])
-        for f in logs.values():
-            f.close()
+        codes = sup.stop_all()  # explorer, recorder, sim: the recorder closes the bag on SIGINT
         signal.signal(signal.SIGINT, previous)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
     failed = {n: c for n, c in codes.items() if c != 0}

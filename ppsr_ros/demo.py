@@ -89,35 +89,19 @@ def _live(model: Path, starts: np.ndarray, max_steps: int, log_dir: Path) -> lis
     bag = log_dir / 'live_bag'
     flat = '[' + ', '.join(repr(float(v)) for v in starts.ravel()) + ']'
     py = sys.executable
-    procs = []
-    logs = []
-    try:
-        for name, cmd in (
-            ('room_sim', [py, '-m', 'sim_nodes.room_node', '--ros-args', '-r', f'__ns:={ns}']),
-            ('recorder', [py, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={ns}',
-                          '-p', f'output:={bag}', '-p', "topics:=['action', 'ground_truth', 'camera/image_raw']"]),
-        ):
-            logs.append(open(log_dir / f'{name}.log', 'wb'))  # noqa: SIM115 (closed below)
-            procs.append(subprocess.Popen(cmd, stdout=logs[-1], stderr=subprocess.STDOUT))
-        logs.append(open(log_dir / 'belief_runtime.log', 'wb'))  # noqa: SIM115
-        runtime = subprocess.Popen([py, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', f'__ns:={ns}',
-                                    '-p', f'model:={model}', '-p', f'episodes:={len(starts)}',
-                                    '-p', f'max_steps:={max_steps}', '-p', f'start_states:={flat}',
-                                    '-p', 'wait_for_subscribers:=2'], stdout=logs[-1], stderr=subprocess.STDOUT)
-        procs.append(runtime)
+    from ppsr_ros.supervise import Supervisor
+
+    with Supervisor(log_dir, new_session=False) as sup:  # stops every node, in reverse order, whatever happens
+        sup.start('room_sim', [py, '-m', 'sim_nodes.room_node', '--ros-args', '-r', f'__ns:={ns}'])
+        sup.start('recorder', [py, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={ns}',
+                               '-p', f'output:={bag}', '-p', "topics:=['action', 'ground_truth', 'camera/image_raw']"])
+        runtime = sup.start('belief_runtime', [py, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', f'__ns:={ns}',
+                                               '-p', f'model:={model}', '-p', f'episodes:={len(starts)}',
+                                               '-p', f'max_steps:={max_steps}', '-p', f'start_states:={flat}',
+                                               '-p', 'wait_for_subscribers:=2'])
         code = runtime.wait(timeout=60 + 2 * max_steps * len(starts))
         if code != 0:
-            raise SystemExit(f'demo: belief_runtime failed (exit {code}); see {log_dir / "belief_runtime.log"}')
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-        for f in logs:
-            f.close()
+            raise SystemExit(f'demo: belief_runtime failed (exit {code}); see {sup.log_path("belief_runtime")}')
     episodes, _ = load_episodes([bag], 'room', min_steps=0)
     world = RoomWorld()
     out = []

@@ -46,51 +46,34 @@ def wait_for(predicate: Callable[[], bool], timeout: float, step: float = 0.02) 
 
 
 class Processes:
-    """Starts executables of the venv as separate processes and stops every one of them."""
+    """Starts executables of the venv as separate processes and stops every one of them (through the
+    package's one supervisor, :class:`ppsr_ros.supervise.Supervisor`)."""
 
     def __init__(self, log_dir: Path) -> None:
-        self._log_dir = log_dir
-        self._procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+        from ppsr_ros.supervise import Supervisor
+
+        self._sup = Supervisor(log_dir)
+        self._names: dict[int, str] = {}
 
     def start(self, exe: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
         path = BIN / exe if (BIN / exe).exists() else Path(exe)
-        log = self._log_dir / f'{exe.replace("/", "_")}-{len(self._procs)}.log'
-        full_env = dict(os.environ, PYTHONUNBUFFERED='1', **(env or {}))
-        with open(log, 'wb') as out:
-            proc = subprocess.Popen([str(path), *args], stdout=out, stderr=subprocess.STDOUT,
-                                    env=full_env, start_new_session=True)
-        self._procs.append((exe, proc, log))
+        name = f'{exe.replace("/", "_")}-{len(self._names)}'
+        proc = self._sup.start(name, [str(path), *args], env=env)
+        self._names[id(proc)] = name
         return proc
 
     def log(self, proc: subprocess.Popen[bytes]) -> str:
-        for _, p, log in self._procs:
-            if p is proc:
-                return log.read_text(errors='replace')
-        raise KeyError(proc)
+        return self._sup.log(self._names[id(proc)])
 
     @staticmethod
     def stop(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
         """Stop one process: ``sig``, then SIGTERM, then SIGKILL of its group, with deadlines."""
-        if proc.poll() is not None:
-            return proc.returncode
-        for s, t in ((sig, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            try:
-                os.killpg(proc.pid, s) if s == signal.SIGKILL else proc.send_signal(s)
-            except ProcessLookupError:
-                pass
-            try:
-                return proc.wait(timeout=t)
-            except subprocess.TimeoutExpired:
-                continue
-        return proc.wait(timeout=1.0)
+        from ppsr_ros.supervise import Supervisor
+
+        return Supervisor.stop(proc, sig, timeout)
 
     def stop_all(self) -> None:
-        for _, proc, _ in reversed(self._procs):
-            self.stop(proc, timeout=5.0)
-            try:  # the whole session: children of the process, if any
-                os.killpg(proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        self._sup.stop_all(timeout=5.0)
 
 
 @pytest.fixture
