@@ -76,6 +76,8 @@ def _run(cmd: list[str]) -> None:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
         raise
+    if code in (130, -signal.SIGINT):  # the step saw the Ctrl-C first: the demo is interrupted too
+        raise KeyboardInterrupt
     if code != 0:
         raise SystemExit(f'demo: step failed (exit {code}): {" ".join(cmd)}')
 

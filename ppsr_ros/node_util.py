@@ -117,6 +117,11 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     except PpsrError as exc:  # invalid parameters: one line, non-zero exit
         print(f'error: {exc}', file=sys.stderr)
         code = 1
+    except Exception:
+        # a SIGINT while the node was still being built shuts the context down under it, and rcl then
+        # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             if on_exit is not None:

@@ -102,7 +102,7 @@ def test_nodes_start_and_stop_cleanly(workspace: Path, exe: str, executor, proce
     probe = rclpy.create_node('layout_probe', context=executor.context)
     executor.add_node(probe)
     up = spin_until(executor, lambda: (NODES[exe], ns) in probe.get_node_names_and_namespaces()
-                    or proc.poll() is not None, timeout=30.0)
+                    or proc.poll() is not None, timeout=120.0)  # a deadline, not a wait: busy cores start nodes slowly
     assert up and proc.poll() is None, processes.log(proc)
     assert processes.stop(proc, signal.SIGINT) == 0, processes.log(proc)
     assert wait_for(lambda: proc.poll() is not None, 1.0)
