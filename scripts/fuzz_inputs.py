@@ -291,21 +291,20 @@ def build_cases(work: Path, rng: random.Random, per_class: int) -> Iterator[Case
             return msg
         return change
 
-    def on_gt(**values: object) -> Callable:
+    def on_step(suffix: str, step: int, **values: object) -> Callable:
+        """Set ``values`` on the messages of type ``...suffix`` of this step of every episode."""
         def edit(topic: str, msgtype: str, msg: object) -> object:
-            if msgtype.endswith('GroundTruth') and getattr(msg, 'step', 0) == 3:
+            if msgtype.endswith(suffix) and getattr(msg, 'step', 0) == step:
                 for k, v in values.items():
                     setattr(msg, k, v)
             return msg
         return edit
 
+    def on_gt(**values: object) -> Callable:
+        return on_step('GroundTruth', 3, **values)
+
     def on_action(**values: object) -> Callable:
-        def edit(topic: str, msgtype: str, msg: object) -> object:
-            if msgtype.endswith('Action') and getattr(msg, 'step', 0) == 2:
-                for k, v in values.items():
-                    setattr(msg, k, v)
-            return msg
-        return edit
+        return on_step('Action', 2, **values)
 
     yield from content('images of 299 bytes', 'room', on_image(set_field(data=np.zeros(299, np.uint8)), 7))
     yield from content('images of 0 bytes', 'room', on_image(set_field(data=np.zeros(0, np.uint8)), 7))
