@@ -137,6 +137,26 @@ def listen(executor: object, name: str, topics: dict[str, tuple[type, str, objec
     return node, got
 
 
+def await_labels(executor: object, node: object, ns: str, labels: list, timeout: float = 60.0) -> None:
+    """Wait until ``ground_truth`` of the simulator in ``ns`` reaches ``labels`` (a list that ``node``'s
+    subscription appends to): reset the simulator and look for the label it publishes, again until one
+    arrives. A matched subscription is not enough: the simulator's writer may match it later (volatile
+    samples sent before that are lost to it), which under load cost a test every label of an episode.
+    The resets use up episodes before the test's own."""
+    from ppsr_msgs.srv import Reset
+
+    client = node.create_client(Reset, f'{ns}/reset')  # type: ignore[attr-defined]
+    deadline = time.monotonic() + timeout
+    assert spin_until(executor, client.service_is_ready, timeout), f'no {ns}/reset service'
+    while time.monotonic() < deadline:
+        future = client.call_async(Reset.Request())
+        assert spin_until(executor, future.done, max(0.0, deadline - time.monotonic())), f'{ns}/reset did not answer'
+        episode = future.result().episode
+        if spin_until(executor, lambda e=episode: any(g.episode == e for g in labels), 1.0):
+            return
+    raise AssertionError(f'no label on {ns}/ground_truth within {timeout} s')
+
+
 @pytest.fixture(scope='session')
 def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small P-PSR model, learned from the paper-layout sample bag by the one training pipeline, its policy

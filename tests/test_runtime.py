@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import listen, spin_until
+from conftest import await_labels, listen, spin_until
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -62,8 +62,9 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
     starts = _choose_starts(model_path)
     offline, success = _offline(model_path, starts)
     ns = '/runtime_eq'
-    _, got = _collector(executor, ns)
+    probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
+    await_labels(executor, probe, ns, got['gt'])
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 2))
     assert spin_until(executor, lambda: runtime.poll() is not None, timeout=90.0), processes.log(runtime)
     assert runtime.returncode == 0, processes.log(runtime)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, listen, spin_until
+from conftest import REPO, await_labels, listen, spin_until
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -56,11 +56,12 @@ def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor
     assert offline is not None
 
     ns = '/runtime_pen'
-    _, got = listen(executor, 'pen_probe', {'action': (Action, f'{ns}/action', RELIABLE),
+    probe, got = listen(executor, 'pen_probe', {'action': (Action, f'{ns}/action', RELIABLE),
                                             'gt': (GroundTruth, f'{ns}/ground_truth', RELIABLE)})
     actions, truth = got['action'], got['gt']
     flat = ', '.join(repr(float(v)) for v in starts.ravel())
     sim = processes.start('pen_sim', '--ros-args', '-r', f'__ns:={ns}', '-p', 'noise:=0.0')
+    await_labels(executor, probe, ns, truth)
     runtime = processes.start('belief_runtime', '--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',
                               '-p', f'episodes:={len(starts)}', '-p', f'max_steps:={MAX_STEPS}',
                               '-p', f'start_states:=[{flat}]', '-p', 'wait_for_subscribers:=2')
