@@ -90,38 +90,44 @@ def bare_writer(stream):  # noqa: ANN001, ANN201 -- (mcap.writer.Writer, channel
 
 
 def bare_recorder(out: str) -> None:
-    """Child process: the bare writer over DDS; prints how many messages it wrote on SIGINT."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
+    """Child process: the bare writer over DDS; prints how many messages it wrote on SIGINT.
+
+    It runs under the package's ``run_node`` like the recorder, so that a SIGINT at any moment (even
+    while the node is still being built, which under load can take seconds) is a clean stop: with a
+    bare ``rclpy.spin`` it once did not exit within 30 s of the SIGINT with both cores busy.
+    """
+    from rclpy.node import Node
     from sensor_msgs.msg import Image
 
+    from ppsr_ros.node_util import run_node
     from ppsr_ros.qos import compatible_subscription_qos
 
-    rclpy.init()
-    node = rclpy.create_node('bench_bare_recorder')
     f = open(out, 'wb')  # noqa: SIM115 (closed below)
     w, cid = bare_writer(f)
     written = 0
 
-    def on_message(data: bytes, info: dict) -> None:
-        nonlocal written
-        w.add_message(cid, info['received_timestamp'], data, info['source_timestamp'], written)
-        written += 1
-        with sub.handle:
-            while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                w.add_message(cid, taken[1]['received_timestamp'], taken[0], taken[1]['source_timestamp'], written)
-                written += 1
+    def build() -> Node:
+        node = Node('bench_bare_recorder')
+        qos = compatible_subscription_qos([publisher_qos()])  # what the recorder subscribes with
 
-    qos = compatible_subscription_qos([publisher_qos()])  # what the recorder subscribes with
-    sub = node.create_subscription(Image, f'{NS}/camera/image_raw', on_message, qos, raw=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        def on_message(data: bytes, info: dict) -> None:
+            nonlocal written
+            w.add_message(cid, info['received_timestamp'], data, info['source_timestamp'], written)
+            written += 1
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    w.add_message(cid, taken[1]['received_timestamp'], taken[0], taken[1]['source_timestamp'],
+                                  written)
+                    written += 1
+
+        sub = node.create_subscription(Image, f'{NS}/camera/image_raw', on_message, qos, raw=True)
+        return node
+
+    code = run_node(build)
     w.finish()
     f.close()
     print(f'bare stopped: {written}', flush=True)
-    rclpy.try_shutdown()
+    sys.exit(code)
 
 
 def bare_writer_rate(n: int) -> float:
@@ -156,7 +162,12 @@ def run_once(rate: float, seconds: float, workdir: Path, *, bare: bool = False) 
             elapsed = float(out.stdout.split()[2])
         finally:
             rec.send_signal(signal.SIGINT)
-            rec.wait(timeout=30)
+            try:
+                rec.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                rec.kill()
+                rec.wait()
+                raise RuntimeError(f'{name}: did not stop within 60 s of SIGINT (log: {log_path})') from None
     lines = log_path.read_text().splitlines()
     report: dict = {}
     if bare:
