@@ -9,6 +9,7 @@ the traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import re
 import shutil
@@ -66,6 +67,15 @@ def _namespace(text: str) -> str:
     if text and not _NAMESPACE.fullmatch(text):
         raise argparse.ArgumentTypeError(f'{text!r} is not a ROS namespace (e.g. /room or /robot_1/room)')
     return text
+
+
+def _scheduler(text: str) -> str:
+    from ppsr_ros.cluster import parse_scheduler  # no Dask import: only the check of the value
+
+    try:
+        return parse_scheduler(text)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc).split(': ', 1)[-1]) from exc
 
 
 def _check_output(path: Path, what: str) -> None:
@@ -228,9 +238,7 @@ def _file_digest(path: Path) -> str:
 def cmd_train(args: argparse.Namespace) -> int:
     """Learn a spectral TPSR or a P-PSR from bags, plan its policy and write the model file."""
     from ppsr_ros.bagio import bag_info
-    from ppsr_ros.protocols import BestSettings
-    from ppsr_ros.traces import load_episodes, make_traces
-    from ppsr_ros.training import subsample, train_model
+    from ppsr_ros.traces import load_episodes, make_traces, subsample
 
     started = time.monotonic()
     out = Path(args.out if args.out.endswith('.npz') else args.out + '.npz')
@@ -243,8 +251,57 @@ def cmd_train(args: argparse.Namespace) -> int:
     world = args.world or _detect_world(paths)
     layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
     k = args.k
-    episodes, loaded = load_episodes(paths, world, min_steps=2 * k + 1)
-    traces = subsample(make_traces(episodes, 2 * k + 1), args.traces, args.seed)
+    with contextlib.ExitStack() as stack:
+        if args.scheduler:
+            traces, loaded = _partitioned(stack, args, paths, world)
+        else:
+            episodes, loaded = load_episodes(paths, world, min_steps=2 * k + 1)
+            traces = subsample(make_traces(episodes, 2 * k + 1), args.traces, args.seed)
+        model = _train(args, traces, loaded, paths, world, layouts)
+    written = model.save(out, overwrite=args.force)
+    bw, a, t = model.meta['bandwidths'], model.arrays, model.meta['training']
+    print(f'trained {args.method} (d = {args.dim}) on {t["traces"]} traces of {2 * k + 1} steps '
+          f'from {loaded.episodes} episodes of {len(paths)} bag(s), world {world}'
+          + (f', on {args.scheduler}' if args.scheduler else ''))
+    print(f'  features: {len(a["test_centres"])} basis functions, {len(a["obs_centres"])} observation centres; '
+          f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}')
+    if 'losses_after' in t:
+        for key in t['losses_before']:
+            print(f'  {key:20s} {t["losses_before"][key]:10.4g} -> {t["losses_after"][key]:10.4g}')
+        print(f'  optimiser: {t["optimizer"]["iterations"]} iterations, {t["optimizer"]["message"]}')
+    print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in t['timings_s'].items())
+          + f'; total {time.monotonic() - started:.1f} s')
+    if model.has_policy:
+        p = model.meta['policy']
+        state = 'converged' if p['converged'] else 'NOT converged'
+        print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
+              f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
+              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}; value iteration {state} after '
+              f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
+    print(f'wrote {written} (model id {model.model_id})')
+    return 0
+
+
+def _partitioned(stack: contextlib.ExitStack, args: argparse.Namespace, paths: list[Path], world: str):  # noqa: ANN202
+    """``--scheduler``: the bags as partitions on a Dask cluster (:mod:`ppsr_ros.cluster`)."""
+    from ppsr_ros.cluster import DaskRunner
+    from ppsr_ros.partitions import BagPartitions
+
+    runner = stack.enter_context(DaskRunner(args.scheduler))
+    if not args.quiet:
+        print(f'scheduler {args.scheduler}: {runner.workers} worker(s); {len(paths)} bag(s) as partitions',
+              file=sys.stderr, flush=True)
+    source = stack.enter_context(BagPartitions([str(p) for p in paths], world=world, k=args.k, runner=runner,
+                                               traces=args.traces, seed=args.seed))
+    return source, source.load_report
+
+
+def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: str,  # noqa: ANN001, ANN202
+           layouts: set[str]):
+    from ppsr_ros.protocols import BestSettings
+    from ppsr_ros.training import train_model
+
+    k = args.k
     best = BestSettings(select_episodes=args.select_episodes)
     for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
                          ('gammas', args.gamma)):
@@ -268,33 +325,14 @@ def cmd_train(args: argparse.Namespace) -> int:
             protocol=None if args.no_plan else args.protocol, plan_traces=args.plan_traces,
             plan_steps=args.plan_steps, best=best, neighbours=args.neighbours or 10, gamma=args.gamma or 0.95,
             sources=[{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths],
-            training={'episodes': len(episodes), 'steps': loaded.steps, 'dropped': loaded.problems[:20]},
+            training={'episodes': loaded.episodes, 'steps': loaded.steps, 'dropped': loaded.problems[:20],
+                      **({'scheduler': args.scheduler} if args.scheduler else {})},
             progress=progress, report=report)
     except ValueError as exc:
         raise PpsrError(f'cannot learn from {", ".join(map(str, paths))}: {exc}') from exc
     if not args.quiet:
         sys.stderr.write('\n')
-    written = model.save(out, overwrite=args.force)
-    bw, a, t = model.meta['bandwidths'], model.arrays, model.meta['training']
-    print(f'trained {args.method} (d = {args.dim}) on {len(traces)} traces of {2 * k + 1} steps '
-          f'from {len(episodes)} episodes of {len(paths)} bag(s), world {world}')
-    print(f'  features: {len(a["test_centres"])} basis functions, {len(a["obs_centres"])} observation centres; '
-          f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}')
-    if 'losses_after' in t:
-        for key in t['losses_before']:
-            print(f'  {key:20s} {t["losses_before"][key]:10.4g} -> {t["losses_after"][key]:10.4g}')
-        print(f'  optimiser: {t["optimizer"]["iterations"]} iterations, {t["optimizer"]["message"]}')
-    print('  time: ' + ', '.join(f'{k} {v:.2f} s' for k, v in t['timings_s'].items())
-          + f'; total {time.monotonic() - started:.1f} s')
-    if model.has_policy:
-        p = model.meta['policy']
-        state = 'converged' if p['converged'] else 'NOT converged'
-        print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
-              f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
-              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}; value iteration {state} after '
-              f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
-    print(f'wrote {written} (model id {model.model_id})')
-    return 0
+    return model
 
 
 # -- evaluate -------------------------------------------------------------------------------------
@@ -481,6 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
+    train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
+                       help='train on a Dask cluster, one bag per partition: a scheduler address (tcp://HOST:8786) '
+                            'or local:N for N worker processes on this machine (default: in this process)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
     train.set_defaults(func=cmd_train)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['KernelFeatures', 'median_distance', 'split_trace', 'sq_dists']
+__all__ = ['KernelFeatures', 'choose_among', 'distinct_first', 'median_distance', 'median_of', 'median_sample',
+           'row_keys', 'split_trace', 'sq_dists']
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -39,13 +40,22 @@ def sq_dists(x: FloatArray, c: FloatArray) -> FloatArray:
     return np.maximum(d, 0.0)
 
 
-def median_distance(x: FloatArray, rng: np.random.Generator, n: int = 1000) -> float:
-    """Median pairwise distance of up to ``n`` random rows of ``x`` (distinct pairs only)."""
-    idx = rng.choice(len(x), size=min(n, len(x)), replace=False)
-    d = np.sqrt(sq_dists(x[idx], x[idx]))
-    d = d[np.triu_indices(len(idx), 1)]
+def median_sample(n_rows: int, rng: np.random.Generator, n: int = 1000) -> NDArray[np.intp]:
+    """The rows :func:`median_distance` measures: up to ``n`` of ``n_rows``, drawn from ``rng``."""
+    return rng.choice(n_rows, size=min(n, n_rows), replace=False)
+
+
+def median_of(rows: FloatArray) -> float:
+    """Median pairwise distance between ``rows`` (distinct pairs at a positive distance only; 1 if none)."""
+    d = np.sqrt(sq_dists(rows, rows))
+    d = d[np.triu_indices(len(rows), 1)]
     d = d[d > 0]
     return float(np.median(d)) if d.size else 1.0
+
+
+def median_distance(x: FloatArray, rng: np.random.Generator, n: int = 1000) -> float:
+    """Median pairwise distance of up to ``n`` random rows of ``x`` (distinct pairs only)."""
+    return median_of(x[median_sample(len(x), rng, n)])
 
 
 def split_trace(actions: IntArray, observations: FloatArray, k: int) -> dict[str, NDArray]:
@@ -81,12 +91,33 @@ def _codes(actions: IntArray, n_actions: int) -> IntArray:
     return (actions.astype(np.int64) * weights).sum(axis=1)
 
 
-def _distinct_rows(x: FloatArray, codes: IntArray, rng: np.random.Generator, n: int) -> NDArray[np.intp]:
-    key = np.concatenate([x, codes[:, None].astype(np.float64)], axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
+def distinct_first(keys: NDArray) -> NDArray[np.intp]:
+    """Where each distinct row of ``keys`` first occurs, in the order of the rows.
+
+    The order (by position, not by value) lets a trainer that sees its rows in partitions find the
+    same rows from a digest of each row (:mod:`ppsr_ros.partitions`).
+    """
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return np.sort(first)
+
+
+def choose_among(first: NDArray[np.intp], rng: np.random.Generator, n: int) -> NDArray[np.intp]:
+    """``n`` of the rows ``first`` (all when there are no more), drawn from ``rng``, in order."""
     if len(first) <= n:
-        return np.sort(first)
+        return first
     return np.sort(rng.choice(first, size=n, replace=False))
+
+
+def row_keys(parts: dict[str, NDArray], n_actions: int, history_actions: bool) -> dict[str, NDArray]:
+    """What makes a test, a history and an observation distinct (its values, and its actions' code)."""
+    def keyed(x: FloatArray, codes: IntArray) -> FloatArray:
+        return np.concatenate([x, codes[:, None].astype(np.float64)], axis=1)
+
+    hist_codes = (_codes(parts['hist_act'], n_actions) if history_actions
+                  else np.zeros(len(parts['hist_act']), np.int64))
+    return {'test': keyed(parts['test_obs'], _codes(parts['test_act'], n_actions)),
+            'hist': keyed(parts['hist_obs'], hist_codes),
+            'obs': keyed(parts['mid_obs'], np.zeros(len(parts['mid_obs']), np.int64))}
 
 
 @dataclass
@@ -109,18 +140,44 @@ class KernelFeatures:
             bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False
             ) -> KernelFeatures:
         """Choose centres among the distinct training inputs and bandwidths by the median rule."""
-        test_codes = _codes(parts['test_act'], n_actions)
-        ti = _distinct_rows(parts['test_obs'], test_codes, rng, n_basis)
-        hist_codes = _codes(parts['hist_act'], n_actions) if history_actions else np.zeros(len(test_codes), np.int64)
-        hi = _distinct_rows(parts['hist_obs'], hist_codes, rng, n_basis)
-        oi = _distinct_rows(parts['mid_obs'], np.zeros(len(parts['mid_obs']), np.int64), rng, n_obs_centres)
+        wanted = cls.choose_rows(row_keys(parts, n_actions, history_actions), len(parts['mid_act']), rng,
+                                 n_basis=n_basis, n_obs_centres=n_obs_centres, medians=bandwidths is None)
+        rows = {name: parts[part][idx] for name, (part, idx) in wanted.items()}
+        return cls.from_rows(rows, n_actions=n_actions, bandwidth_factors=bandwidth_factors, bandwidths=bandwidths,
+                             history_actions=history_actions)
+
+    @staticmethod
+    def choose_rows(keys: dict[str, NDArray], n_rows: int, rng: np.random.Generator, *, n_basis: int,
+                    n_obs_centres: int, medians: bool) -> dict[str, tuple[str, NDArray[np.intp]]]:
+        """The training rows :meth:`from_rows` needs, as ``name: (part, row indices)``.
+
+        ``keys``: per kind (``test``, ``hist``, ``obs``) one row per training row, equal exactly when the
+        inputs are (:func:`row_keys`, or digests of them). Draws from ``rng`` in a fixed order.
+        """
+        ti = choose_among(distinct_first(keys['test']), rng, n_basis)
+        hi = choose_among(distinct_first(keys['hist']), rng, n_basis)
+        oi = choose_among(distinct_first(keys['obs']), rng, n_obs_centres)
+        wanted = {'test_centres': ('test_obs', ti), 'test_actions': ('test_act', ti),
+                  'hist_centres': ('hist_obs', hi), 'hist_actions': ('hist_act', hi),
+                  'obs_centres': ('mid_obs', oi)}
+        if medians:
+            for part in ('test_obs', 'hist_obs', 'mid_obs'):
+                wanted[f'median_{part}'] = (part, median_sample(n_rows, rng))
+        return wanted
+
+    @classmethod
+    def from_rows(cls, rows: dict[str, NDArray], *, n_actions: int,
+                  bandwidth_factors: tuple[float, float, float] = (0.4, 0.5, 0.5),
+                  bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False
+                  ) -> KernelFeatures:
+        """The features from the rows :meth:`choose_rows` named."""
         if bandwidths is None:
-            ft, fh, fo = bandwidth_factors
-            bandwidths = (ft * median_distance(parts['test_obs'], rng), fh * median_distance(parts['hist_obs'], rng),
-                          fo * median_distance(parts['mid_obs'], rng))
-        return cls(n_actions, parts['test_obs'][ti].copy(), test_codes[ti], parts['hist_obs'][hi].copy(),
-                   hist_codes[hi] if history_actions else np.zeros(0, np.int64), parts['mid_obs'][oi].copy(),
-                   *map(float, bandwidths))
+            bandwidths = tuple(f * median_of(rows[f'median_{part}'])  # type: ignore[assignment]
+                               for f, part in zip(bandwidth_factors, ('test_obs', 'hist_obs', 'mid_obs'), strict=True))
+        hist_codes = _codes(rows['hist_actions'], n_actions) if history_actions else np.zeros(0, np.int64)
+        return cls(n_actions, np.array(rows['test_centres']), _codes(rows['test_actions'], n_actions),
+                   np.array(rows['hist_centres']), hist_codes, np.array(rows['obs_centres']),
+                   *map(float, bandwidths))  # type: ignore[arg-type]
 
     @property
     def n_test(self) -> int:

@@ -41,9 +41,10 @@ from scipy.optimize import minimize
 
 from ppsr_ros import _kernels
 from ppsr_ros.features import KernelFeatures, split_trace
+from ppsr_ros.partitions import TraceSource, TracesSource
 from ppsr_ros.traces import Traces
 
-__all__ = ['BeliefFilter', 'PriorPSR', 'SpectralPSR', 'label_vectors', 'prior_losses']
+__all__ = ['BeliefFilter', 'PriorPSR', 'SpectralPSR', 'estimate_sums', 'label_vectors', 'operator_sums', 'prior_losses']
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[str, float], None]
@@ -111,6 +112,18 @@ def prior_losses(a_flat: FloatArray, data: PriorData, rows: int, weights: tuple[
     g_s = 4.0 * G @ A
     g = w_tc * g_tc / n_tc + w_1 * g_1 / n_1 + w_2 * g_2 / n_2 + w_s * g_s / n_s
     return total, g.ravel(), parts
+
+
+def left_singular(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Left singular vectors and singular values of ``x``, each vector signed so that its entry of
+    largest magnitude is positive.
+
+    LAPACK's signs are arbitrary: the same matrix summed in another order (a cluster's partitions)
+    came back with some vectors negated, and the learned state with them.
+    """
+    U, S, _ = np.linalg.svd(x, full_matrices=False)
+    big = np.abs(U).argmax(axis=0)
+    return U * np.sign(U[big, np.arange(U.shape[1])]), S
 
 
 def _whitener(z: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -296,31 +309,36 @@ class SpectralPSR:
         Raises:
             ValueError: on traces that are too short or too few, or bad hyper-parameters.
         """
-        self._validate(traces)
+        return self.fit_source(TracesSource(traces), progress=progress)
+
+    def fit_source(self, source: TraceSource, *, progress: Progress | None = None) -> SpectralPSR:
+        """As :meth:`fit`, from a source of statistics (:mod:`ppsr_ros.partitions`: e.g. bags on a cluster)."""
+        self._validate(source)
         report = progress or (lambda stage, frac: None)
         self.timings_: dict[str, float] = {}
         rng = np.random.default_rng(self.random_state)
-        parts = split_trace(traces.actions, traces.observations, self.k)
         t = _Timer(self.timings_)
         with t('features'):
-            self.features_ = KernelFeatures.fit(
-                parts, n_actions=self.n_actions, n_basis=self.n_basis, n_obs_centres=self.n_obs_centres, rng=rng,
-                bandwidth_factors=self.bandwidth_factors, bandwidths=self.bandwidths,
-                history_actions=self.history_actions)
+            wanted = KernelFeatures.choose_rows(
+                source.row_keys(self.k, self.n_actions, self.history_actions), source.n_traces, rng,
+                n_basis=self.n_basis, n_obs_centres=self.n_obs_centres, medians=self.bandwidths is None)
+            self.features_ = KernelFeatures.from_rows(
+                source.rows(self.k, wanted), n_actions=self.n_actions, bandwidth_factors=self.bandwidth_factors,
+                bandwidths=self.bandwidths, history_actions=self.history_actions)
         with t('estimates'):
-            self._estimate(parts, rng, report)
+            self._estimate(source, rng, report)
         with t('svd'):
-            U, S, _ = np.linalg.svd(self.P_TH_, full_matrices=False)
+            U, S = left_singular(self.P_TH_)
             self.singular_values_ = S
             self._U = U
         with t('projection'):
-            self.J_ = self._projection(parts, rng, report)
+            self.J_ = self._projection(source, rng, report)
         with t('operators'):
-            self._operators(parts, report)
+            self._operators(source, report)
         # J E[phi_T | h] as a linear map of phi_H: the embedding of a history's expected test features
         self.history_embedding_ = np.linalg.solve(self._P_HH_reg, (self.J_ @ self.P_TH_).T).T
         del self._P_HH_reg
-        self.n_traces_ = len(traces)
+        self.n_traces_ = source.n_traces
         report('done', 1.0)
         return self
 
@@ -343,74 +361,68 @@ class SpectralPSR:
         return self.features_.tests(parts['test_obs'], parts['test_act']) @ self.J_.T
 
     # -- internals -----------------------------------------------------------------------------
-    def _validate(self, traces: Traces) -> None:
+    def _validate(self, source: TraceSource) -> None:
         if self.dim < 1 or self.k < 1 or self.n_basis < 1 or self.n_obs_centres < 1 or self.batch_size < 1:
             raise ValueError('dim, k, n_basis, n_obs_centres and batch_size must be >= 1')
-        if traces.actions.shape[1] < 2 * self.k + 1:
-            raise ValueError(f'traces have {traces.actions.shape[1]} steps; k = {self.k} needs {2 * self.k + 1}')
-        if len(traces) < 2 * self.dim + 2:
-            raise ValueError(f'{len(traces)} traces are too few for d = {self.dim}')
-        if traces.actions.min() < 0 or traces.actions.max() >= self.n_actions:
-            raise ValueError(f'action indices outside 0..{self.n_actions - 1}')
-        if not np.isfinite(traces.observations).all():
-            raise ValueError('observations are not finite')
+        if source.length < 2 * self.k + 1:
+            raise ValueError(f'traces have {source.length} steps; k = {self.k} needs {2 * self.k + 1}')
+        if source.n_traces < 2 * self.dim + 2:
+            raise ValueError(f'{source.n_traces} traces are too few for d = {self.dim}')
+        source.check(self.k, self.n_actions)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, 'operators_'):
             raise RuntimeError(f'this {type(self).__name__} is not fitted yet; call fit first')
 
-    def _batches(self, n: int) -> list[slice]:
-        return [slice(i, min(i + self.batch_size, n)) for i in range(0, n, self.batch_size)]
-
-    def _estimate(self, parts: dict[str, NDArray], rng: np.random.Generator, report: Progress) -> None:
-        f = self.features_
-        n = len(parts['mid_act'])
-        P_TH = np.zeros((f.n_test, f.n_hist))
-        P_HH = np.zeros((f.n_hist, f.n_hist))
-        P_H = np.zeros(f.n_hist)
-        batches = self._batches(n)
-        for b, sl in enumerate(batches):
-            phi_t = f.tests(parts['test_obs'][sl], parts['test_act'][sl])
-            phi_h = f.histories(parts['hist_obs'][sl], parts['hist_act'][sl])
-            P_TH += phi_t.T @ phi_h
-            P_HH += phi_h.T @ phi_h
-            P_H += phi_h.sum(0)
-            report('estimates', (b + 1) / len(batches))
-        self.P_TH_ = P_TH / n
-        self.P_H_ = P_H / n
-        P_HH /= n
+    def _estimate(self, source: TraceSource, rng: np.random.Generator, report: Progress) -> None:
+        sums = source.reduce(estimate_sums, self.k, (self.features_,), self.batch_size, 'estimates', report)
+        n = source.n_traces
+        self.P_TH_ = sums['P_TH'] / n
+        self.P_H_ = sums['P_H'] / n
+        P_HH = sums['P_HH'] / n
         self._P_HH_reg = P_HH + self.ridge * np.trace(P_HH) / len(P_HH) * np.eye(len(P_HH))
 
-    def _projection(self, parts: dict[str, NDArray], rng: np.random.Generator, report: Progress) -> FloatArray:
+    def _projection(self, source: TraceSource, rng: np.random.Generator, report: Progress) -> FloatArray:
         if self._U.shape[1] < self.dim:
             raise ValueError(f'P_TH has rank at most {self._U.shape[1]} < d = {self.dim}')
         return self._U[:, :self.dim].T.copy()
 
-    def _operators(self, parts: dict[str, NDArray], report: Progress) -> None:
-        f = self.features_
+    def _operators(self, source: TraceSource, report: Progress) -> None:
         J = self.J_
         JP = J @ self.P_TH_
         pinv = np.linalg.pinv(JP)  # (nH, d)
-        d = J.shape[0]
-        ops = np.zeros((self.n_actions, len(f.obs_centres), d, d))
-        counts = np.zeros(self.n_actions)
-        n = len(parts['mid_act'])
-        batches = self._batches(n)
-        for b, sl in enumerate(batches):
-            x = f.tests(parts['next_obs'][sl], parts['next_act'][sl]) @ J.T       # (B, d)
-            g = f.histories(parts['hist_obs'][sl], parts['hist_act'][sl]) @ pinv  # (B, d)
-            w = f.observation_weights(parts['mid_obs'][sl])                       # (B, nO)
-            acts = parts['mid_act'][sl]
-            for a in np.unique(acts):
-                sel = acts == a
-                ops[a] += np.einsum('ni,nd,ne->ide', w[sel], x[sel], g[sel], optimize=True)
-                counts[a] += sel.sum()
-            report('operators', (b + 1) / len(batches))
+        sums = source.reduce(operator_sums, self.k, (self.features_, J, pinv, self.n_actions), self.batch_size,
+                             'operators', report)
+        counts = sums['counts']
         if (counts == 0).any():
             raise ValueError(f'no trace has action(s) {np.flatnonzero(counts == 0).tolist()} in the middle')
-        self.operators_ = ops / counts[:, None, None, None]
+        self.operators_ = sums['ops'] / counts[:, None, None, None]
         self.beta_star_ = JP[:, 0].copy()
         self.beta_inf_ = pinv.T @ self.P_H_
+
+
+def estimate_sums(parts: dict[str, NDArray], f: KernelFeatures) -> dict[str, NDArray]:
+    """A batch's share of ``n P_TH``, ``n P_HH`` and ``n P_H`` (Eq. 3)."""
+    phi_t = f.tests(parts['test_obs'], parts['test_act'])
+    phi_h = f.histories(parts['hist_obs'], parts['hist_act'])
+    return {'P_TH': phi_t.T @ phi_h, 'P_HH': phi_h.T @ phi_h, 'P_H': phi_h.sum(0)}
+
+
+def operator_sums(parts: dict[str, NDArray], f: KernelFeatures, J: FloatArray, pinv: FloatArray, n_actions: int
+                  ) -> dict[str, NDArray]:
+    """A batch's share of the operators' sums (Eq. 14) and of the count of each middle action."""
+    x = f.tests(parts['next_obs'], parts['next_act']) @ J.T       # (B, d)
+    g = f.histories(parts['hist_obs'], parts['hist_act']) @ pinv  # (B, d)
+    w = f.observation_weights(parts['mid_obs'])                   # (B, nO)
+    acts = parts['mid_act']
+    d = J.shape[0]
+    ops = np.zeros((n_actions, len(f.obs_centres), d, d))
+    counts = np.zeros(n_actions)
+    for a in np.unique(acts):
+        sel = acts == a
+        ops[a] += np.einsum('ni,nd,ne->ide', w[sel], x[sel], g[sel], optimize=True)
+        counts[a] += sel.sum()
+    return {'ops': ops, 'counts': counts}
 
 
 class PriorPSR(SpectralPSR):
@@ -447,47 +459,48 @@ class PriorPSR(SpectralPSR):
         self.prior_features = prior_features
         self.label_metric = label_metric
 
-    def fit(self, traces: Traces, *, progress: Progress | None = None) -> PriorPSR:
-        """As :meth:`SpectralPSR.fit`; the traces' ``states`` are the labels."""
+    def fit_source(self, source: TraceSource, *, progress: Progress | None = None) -> PriorPSR:
+        """As :meth:`SpectralPSR.fit_source`; the traces' ``states`` are the labels."""
         if self.prior_features not in ('conditional', 'sample'):
             raise ValueError(f"prior_features must be 'conditional' or 'sample', got {self.prior_features!r}")
         try:  # a known metric that fits the labels, or a ValueError
-            label_vectors(np.zeros((1, traces.states.shape[-1])), self.label_metric)
+            label_vectors(np.zeros((1, source.state_dim)), self.label_metric)
         except IndexError as exc:
             raise ValueError(f'label_metric {self.label_metric!r} does not fit labels of '
-                             f'{traces.states.shape[-1]} values') from exc
+                             f'{source.state_dim} values') from exc
         if self.m < self.dim - 1 or self.dim < 2:
             raise ValueError(f'P-PSR needs d >= 2 and m >= d - 1, got d = {self.dim}, m = {self.m}')
-        self._states = traces.states
-        try:
-            super().fit(traces, progress=progress)
-        finally:
-            del self._states
+        super().fit_source(source, progress=progress)
         return self
 
-    def _estimate(self, parts: dict[str, NDArray], rng: np.random.Generator, report: Progress) -> None:
-        super()._estimate(parts, rng, report)
-        n = len(parts['mid_act'])
-        self._prior_idx = np.sort(rng.choice(n, size=min(self.n_prior, n), replace=False))
+    def _estimate(self, source: TraceSource, rng: np.random.Generator, report: Progress) -> None:
+        super()._estimate(source, rng, report)
+        n = source.n_traces
+        idx = np.sort(rng.choice(n, size=min(self.n_prior, n), replace=False))
+        pairs = ((('hist_obs', 'hist_act'), ('shift_obs', 'shift_act')) if self.prior_features == 'conditional'
+                 else (('test_obs', 'test_act'), ('next_obs', 'next_act')))
+        self._prior_rows = source.rows(self.k, {part: (part, idx) for part in (*pairs[0], *pairs[1], 'label')})
+        self._prior_pairs = pairs
 
-    def _projection(self, parts: dict[str, NDArray], rng: np.random.Generator, report: Progress) -> FloatArray:
+    def _projection(self, source: TraceSource, rng: np.random.Generator, report: Progress) -> FloatArray:
         f = self.features_
         m = min(self.m, self._U.shape[1] - 1)
         if m < self.dim - 1:
             raise ValueError(f'P_TH has rank at most {self._U.shape[1]}: too small for d = {self.dim}')
         u1, Um = self._U[:, 0], self._U[:, 1:m + 1]
-        idx = self._prior_idx
+        rows, ((obs_t, act_t), (obs_n, act_n)) = self._prior_rows, self._prior_pairs
+        del self._prior_rows, self._prior_pairs
         if self.prior_features == 'conditional':
             X = np.linalg.solve(self._P_HH_reg, (Um.T @ self.P_TH_).T)  # (nH, m): phi_H X = Um^T E[phi_T | h]
-            z_t = f.histories(parts['hist_obs'][idx], parts['hist_act'][idx]) @ X
-            z_n = f.histories(parts['shift_obs'][idx], parts['shift_act'][idx]) @ X
+            z_t = f.histories(rows[obs_t], rows[act_t]) @ X
+            z_n = f.histories(rows[obs_n], rows[act_n]) @ X
         else:
-            z_t = f.tests(parts['test_obs'][idx], parts['test_act'][idx]) @ Um
-            z_n = f.tests(parts['next_obs'][idx], parts['next_act'][idx]) @ Um
+            z_t = f.tests(rows[obs_t], rows[act_t]) @ Um
+            z_n = f.tests(rows[obs_n], rows[act_n]) @ Um
         mu, W = _whitener(z_t)
         zw_t, zw_n = (z_t - mu) @ W.T, (z_n - mu) @ W.T
-        labels = label_vectors(self._states[idx, self.k], self.label_metric)
-        p = rng.integers(0, len(idx), size=(self.n_pairs, 2))
+        labels = label_vectors(rows['label'], self.label_metric)
+        p = rng.integers(0, len(labels), size=(self.n_pairs, 2))
         p = p[p[:, 0] != p[:, 1]]
         data = PriorData(zw_t - zw_n, zw_t[p[:, 0]] - zw_t[p[:, 1]],
                          ((labels[p[:, 0]] - labels[p[:, 1]]) ** 2).sum(1))
@@ -517,7 +530,7 @@ class PriorPSR(SpectralPSR):
                            'objective_before': float(fun(a0.ravel())[0]), 'objective_after': float(res.fun)}
         self.A_ = A
         J_tilde = np.vstack([u1[None, :], A @ W @ Um.T])
-        U_t, _, _ = np.linalg.svd(J_tilde @ self.P_TH_, full_matrices=False)
+        U_t, _ = left_singular(J_tilde @ self.P_TH_)
         return U_t.T @ J_tilde
 
 

@@ -27,9 +27,10 @@ from numpy.typing import NDArray
 
 from ppsr_ros.evaluation import evaluate_agent, simulate_traces
 from ppsr_ros.learning import BeliefFilter, label_vectors
+from ppsr_ros.partitions import TraceSource, sample_traces
 from ppsr_ros.planning import Policy, Transitions, value_iteration
 from ppsr_ros.states import STATE_KINDS, StateTracker
-from ppsr_ros.traces import Traces, subsample
+from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
 __all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'belief_experience', 'oracle_experience', 'plan', 'plan_best',
@@ -129,12 +130,12 @@ class BestSettings:
     gammas: tuple[float, ...] = (0.9, 0.95)
 
 
-def plan_paper(model: Any, traces: Traces, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
+def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
                neighbours: int = 10, gamma: float = 0.95) -> tuple[Transitions, Policy, dict[str, Any]]:
     """The paper's planner on ``plan_traces`` of the training traces (see the module docstring)."""
     world = model.meta['world']
     layout = model.meta.get('layout') or 'paper'
-    sample = subsample(traces, plan_traces, seed + 1)
+    sample = sample_traces(traces, plan_traces, seed + 1)
     n_plan = len(sample)
     filt = model.make_filter()
     experience = belief_experience(filt, sample, steps=plan_steps, rewards=get_world(world).rewards(layout, 'paper'))

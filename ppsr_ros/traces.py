@@ -24,9 +24,10 @@ from ppsr_ros.errors import BagError
 from ppsr_ros.worlds import WORLDS, World, get_world
 
 __all__ = ['Episode', 'LoadReport', 'Traces', 'find_topics', 'load_episodes', 'make_traces', 'subsample',
-           'world_of_bag']
+           'subsample_indices', 'world_of_bag']
 
 ACTION_TYPE = 'ppsr_msgs/msg/Action'
+BAG_STRIDE = 1_000_000_000  # episode ids of the i-th bag read together start at i * BAG_STRIDE
 LABEL_TYPE = 'ppsr_msgs/msg/GroundTruth'
 
 
@@ -123,13 +124,14 @@ def _checked(what: str, where: str, check, value):  # noqa: ANN001, ANN202
         raise BagError(f'{where}: {what}: {exc}') from exc
 
 
-def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1
+def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1, bag_offset: int = 0
                   ) -> tuple[list[Episode], LoadReport]:
     """Read the episodes of one or more bags of ``world``.
 
     Episodes with a gap (a missing step), a label without its observation or an action without its
     label are cut before the first bad step; shorter than ``min_steps`` actions, they are dropped.
-    Each cut is described in the report.
+    Each cut is described in the report. Episode ids are offset by ``BAG_STRIDE`` per bag (``bag_offset`` is
+    the place of the first of ``paths`` among all the bags, for a bag read on its own).
 
     Raises:
         BagError: on an unreadable bag, the wrong world or missing topics, or duplicated labels.
@@ -188,7 +190,7 @@ def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_st
                 continue
             keys = [(e, s) for s in range(good)]
             episodes.append(Episode(
-                episode=e + bag_index * 1_000_000_000,
+                episode=e + (bag_offset + bag_index) * BAG_STRIDE,
                 actions=np.array([actions[k] for k in keys[1:]], dtype=np.int64),
                 observations=np.stack([observations[labels[k][0]] for k in keys]),
                 states=np.stack([labels[k][1] for k in keys]),
@@ -238,10 +240,17 @@ def make_traces(episodes: Sequence[Episode], length: int, *, stride: int = 1) ->
     return Traces(*(np.concatenate(parts[k]) for k in ('a', 'o', 's', 'c', 'e', 't')))
 
 
+def subsample_indices(total: int, n: int, seed: int) -> NDArray[np.intp] | None:
+    """Which ``n`` of ``total`` traces :func:`subsample` keeps, in order (None: all of them)."""
+    if not n or n >= total:
+        return None
+    return np.sort(np.random.default_rng(seed).choice(total, size=n, replace=False))
+
+
 def subsample(traces: Traces, n: int, seed: int) -> Traces:
     """At most ``n`` of the traces, chosen by ``seed`` and kept in order (all when ``n`` is 0 or larger)."""
-    if not n or n >= len(traces):
+    idx = subsample_indices(len(traces), n, seed)
+    if idx is None:
         return traces
-    idx = np.sort(np.random.default_rng(seed).choice(len(traces), size=n, replace=False))
     return Traces(*(getattr(traces, f)[idx] for f in ('actions', 'observations', 'states', 'collided', 'episode',
                                                       'start')))

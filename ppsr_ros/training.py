@@ -13,6 +13,7 @@ from typing import Any
 
 from ppsr_ros.learning import PriorPSR, SpectralPSR
 from ppsr_ros.model import PsrModel
+from ppsr_ros.partitions import TraceSource
 from ppsr_ros.protocols import BestSettings, plan_best, plan_paper
 from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import get_world
@@ -20,8 +21,9 @@ from ppsr_ros.worlds import get_world
 __all__ = ['plan_model', 'subsample', 'train_model']
 
 
-def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int = 0, layout: str | None = None,
-                k: int = 3, n_basis: int | None = None, n_obs_centres: int | None = None, m: int = 20,
+def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: int, seed: int = 0,
+                layout: str | None = None, k: int = 3, n_basis: int | None = None,
+                n_obs_centres: int | None = None, m: int = 20,
                 iters: int = 300, weights: Sequence[float] = (1.0, 1.0, 1.0), protocol: str | None = 'best',
                 plan_traces: int | None = None, plan_steps: int | None = None,
                 best: BestSettings | None = None, neighbours: int = 10, gamma: float = 0.95,
@@ -30,6 +32,7 @@ def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int 
                 report: Callable[[str], None] | None = None) -> PsrModel:
     """Learn a spectral TPSR (``method='spectral'``) or a P-PSR (``'ppsr'``) and plan its policy.
 
+    ``traces``: in memory, or a source of them (:class:`ppsr_ros.partitions.BagPartitions`: bags on workers).
     ``protocol``: ``'paper'`` or ``'best'`` (:mod:`ppsr_ros.protocols`), or None for no policy.
     ``plan_traces``/``plan_steps`` default to the protocol's (5000 x 3 paper; 60000 x 5 best);
     ``neighbours``/``gamma`` are the paper protocol's; ``best`` sets the best protocol's search.
@@ -47,8 +50,11 @@ def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int 
         est = PriorPSR(**common, m=m, max_iter=iters, label_metric=w.label_metric, weights=tuple(weights))
     else:
         raise ValueError(f"unknown method {method!r}; expected 'spectral' or 'ppsr'")
-    est.fit(traces, progress=progress)
-    record = {'traces': len(traces), **(training or {}), 'timings_s': est.timings_}
+    if isinstance(traces, Traces):
+        est.fit(traces, progress=progress)
+    else:
+        est.fit_source(traces, progress=progress)
+    record = {'traces': est.n_traces_, **(training or {}), 'timings_s': est.timings_}
     if isinstance(est, PriorPSR):
         record.update(losses_before=est.losses_before_, losses_after=est.losses_after_, optimizer=est.optimizer_)
     model = PsrModel.from_estimator(est, world=world, sources=sources or [], training=record, layout=layout)
@@ -59,8 +65,9 @@ def train_model(traces: Traces, *, world: str, method: str, dim: int, seed: int 
     return model
 
 
-def plan_model(model: PsrModel, traces: Traces, *, protocol: str, seed: int = 0, plan_traces: int | None = None,
-               plan_steps: int | None = None, best: BestSettings | None = None, neighbours: int = 10,
+def plan_model(model: PsrModel, traces: Traces | TraceSource, *, protocol: str, seed: int = 0,
+               plan_traces: int | None = None, plan_steps: int | None = None, best: BestSettings | None = None,
+               neighbours: int = 10,
                gamma: float = 0.95, report: Callable[[str], None] | None = None) -> PsrModel:
     """Plan a learned model's policy under a protocol and attach it (the model is changed and returned)."""
     if protocol == 'paper':

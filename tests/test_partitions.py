@@ -1,0 +1,146 @@
+"""Training from partitions (one bag each) equals training in memory; on a Dask cluster too, a killed
+worker included (README: Training on a cluster)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from ppsr_ros.errors import BagError
+from ppsr_ros.learning import PriorPSR, SpectralPSR
+from ppsr_ros.model import load_model
+from ppsr_ros.partitions import BagPartitions, SerialRunner, TracesSource
+from ppsr_ros.traces import load_episodes, make_traces, subsample
+
+BAGS = [str(REPO / 'bags' / 'room_paper'), str(REPO / 'bags' / 'room_swapped')]
+SMALL = dict(dim=4, n_basis=200, n_obs_centres=40, random_state=3)
+FITTED = ('J_', 'beta_star_', 'beta_inf_', 'operators_', 'history_embedding_', 'singular_values_')
+
+
+def _in_memory(paths: list[str], n: int, seed: int):  # noqa: ANN202
+    episodes, _ = load_episodes(paths, 'room', min_steps=7)
+    return subsample(make_traces(episodes, 7), n, seed)
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / max(np.abs(a).max(), 1e-300))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('method', ['spectral', 'ppsr'])
+def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit(method: str) -> None:
+    make = (lambda: SpectralPSR(**SMALL)) if method == 'spectral' else (lambda: PriorPSR(**SMALL, max_iter=25))
+    memory = make().fit(_in_memory(BAGS, 1200, 5))
+    with BagPartitions(BAGS, world='room', k=3, runner=SerialRunner(), traces=1200, seed=5) as source:
+        assert source.n_traces == 1200 and source.load_report.episodes == 500
+        parts = make().fit_source(source)
+    for name in FITTED:
+        assert np.array_equal(getattr(memory, name), getattr(parts, name)), name
+    assert np.array_equal(memory.features_.test_centres, parts.features_.test_centres)
+    assert memory.features_.sigma_obs == parts.features_.sigma_obs
+    # the same traces with one bag left out: another model (a partition that is lost cannot go unnoticed)
+    with BagPartitions(BAGS[:1], world='room', k=3, runner=SerialRunner(), traces=1200, seed=5) as source:
+        fewer = make().fit_source(source)
+    assert not np.allclose(memory.operators_, fewer.operators_)
+
+
+def test_partition_rows_and_samples_are_those_of_the_traces_read_together() -> None:
+    traces = _in_memory(BAGS, 900, 2)
+    with BagPartitions(BAGS, world='room', k=3, runner=SerialRunner(), traces=900, seed=2) as source:
+        idx = np.array([899, 0, 450, 451, 3, 898])  # out of order, across the bag boundary
+        want = {'a': ('hist_obs', idx), 'b': ('label', idx), 'c': ('mid_act', idx[:2])}
+        got, expected = source.rows(3, want), TracesSource(traces).rows(3, want)
+        for name in want:
+            assert np.array_equal(got[name], expected[name]), name
+        keys = source.row_keys(3, 6, False)
+        assert all(len(v) == 900 for v in keys.values())
+        sample, direct = source.sample(100, 9), subsample(traces, 100, 9)
+        assert np.array_equal(sample.observations, direct.observations)
+        assert np.array_equal(sample.episode, direct.episode)
+        with pytest.raises(ValueError, match='k = 3, not 2'):
+            source.rows(2, want)
+
+
+def test_a_damaged_partition_is_named(tmp_path: Path) -> None:
+    import shutil
+
+    bad = tmp_path / 'bad'
+    shutil.copytree(BAGS[1], bad)
+    mcap = next(bad.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:5000])
+    with pytest.raises(BagError, match='bad'):
+        BagPartitions([BAGS[0], str(bad)], world='room', k=3, runner=SerialRunner())
+
+
+# -- on a Dask cluster ------------------------------------------------------------------------------------
+def _arrays_close(a: Path, b: Path, tolerance: float = 1e-10) -> dict[str, float]:
+    ma, mb = load_model(a), load_model(b)
+    assert sorted(ma.arrays) == sorted(mb.arrays)
+    worst = {}
+    for name, x in ma.arrays.items():
+        y = mb.arrays[name]
+        assert x.shape == y.shape and x.dtype == y.dtype, name
+        if x.size:
+            worst[name] = _relative(x.astype(np.float64), y.astype(np.float64))
+    assert max(worst.values()) <= tolerance, worst
+    return worst
+
+
+def _train(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'train', *BAGS, '--method', 'ppsr', '--dim', '4',
+                           '--basis', '200', '--obs-centres', '40', '--traces', '1200', '--iters', '25', '--seed', '3',
+                           '--protocol', 'paper', '--plan-traces', '500', '--quiet', *args],
+                          capture_output=True, text=True, timeout=420)
+
+
+@pytest.mark.slow
+def test_ppsr_train_on_a_local_cluster_equals_the_single_process_model(tmp_path: Path) -> None:
+    pytest.importorskip('distributed')
+    single = _train('--out', str(tmp_path / 'single'))
+    assert single.returncode == 0, single.stderr
+    cluster = _train('--out', str(tmp_path / 'cluster'), '--scheduler', 'local:2')
+    assert cluster.returncode == 0, cluster.stderr
+    assert 'on local:2' in cluster.stdout
+    _arrays_close(tmp_path / 'single.npz', tmp_path / 'cluster.npz')
+    assert load_model(tmp_path / 'cluster.npz').meta['training']['scheduler'] == 'local:2'
+    refused = _train('--out', str(tmp_path / 'x'), '--scheduler', 'local:0')
+    assert refused.returncode == 2 and refused.stderr.count('\n') == 1 and 'local workers' in refused.stderr
+
+
+@pytest.mark.slow
+def test_a_worker_killed_during_training_gives_the_same_model(tmp_path: Path) -> None:
+    pytest.importorskip('distributed')
+    from ppsr_ros.cluster import DaskRunner
+
+    def fit(runner) -> SpectralPSR:  # noqa: ANN001
+        with BagPartitions(BAGS, world='room', k=3, runner=runner, traces=1200, seed=5) as source:
+            return SpectralPSR(**SMALL).fit_source(source)
+
+    reference = fit(SerialRunner())
+    with DaskRunner('local:2') as runner:
+        pids = runner.client.run(os.getpid)
+        done: dict[str, object] = {}
+        worker = threading.Thread(target=lambda: done.update(model=fit(runner)), daemon=True)
+        worker.start()
+        # the condition: a task of this training is running on a worker; that worker is then killed
+        deadline = time.monotonic() + 120
+        busy: list[str] = []
+        while not busy and time.monotonic() < deadline and worker.is_alive():
+            busy = [addr for addr, tasks in runner.client.processing().items() if tasks]
+            time.sleep(0.01)
+        assert busy and worker.is_alive(), 'training ended before a worker could be killed'
+        os.kill(pids[busy[0]], signal.SIGKILL)
+        worker.join(timeout=300)
+        assert not worker.is_alive()
+    model = done['model']
+    for name in FITTED:
+        assert _relative(getattr(reference, name), getattr(model, name)) <= 1e-10, name
