@@ -30,6 +30,8 @@ SCRIPTS: dict[str, tuple[list[str], list[str]]] = {
     'recorder_throughput': ([], ['--rates', '500', '--seconds', '0.5']),
     'evaluation_time': ([], ['--quick']),
     'room_steps': ([], ['--robots', '200', '--steps', '5', '--repeats', '1']),
+    # full: the two sample bags; the fleet figures in the README come from --bags of 40 recorded bags
+    'fleet_training': ([], ['--quick']),
 }
 
 

@@ -355,9 +355,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f'success {row["success_rate"]:6.1%}  x optimum {row["ratio_to_optimal"]:5.2f}  '
               f'reward {row["mean_reward"]:9.1f}{extra}', flush=True)
 
-    result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
-                            layout=args.layout, subsets=args.subsets, optimum_starts=args.optimum_starts,
-                            report=show)
+    with contextlib.ExitStack() as stack:
+        runner, shares = None, 1
+        if args.scheduler:
+            from ppsr_ros.cluster import DaskRunner
+
+            runner = stack.enter_context(DaskRunner(args.scheduler))
+            shares = 2 * max(runner.workers, 1)  # a few tasks per worker, so that a slow one does not hold all
+            print(f'scheduler {args.scheduler}: {runner.workers} worker(s); each agent in {shares} shares of the '
+                  'starts', file=sys.stderr, flush=True)
+        result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
+                                layout=args.layout, subsets=args.subsets, optimum_starts=args.optimum_starts,
+                                report=show, runner=runner, shares=shares)
     result['models'] = list(args.models)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -537,6 +546,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='also every subset of the belief dimensions, chosen on other episodes')
     ev.add_argument('--optimum-starts', type=COUNT, default=500,
                     help='starts the optimum is searched for (the first ones; default 500)')
+    ev.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
+                    help="split each agent's starts across a Dask cluster (an address, or local:N); each start's "
+                         'outcome is the one of a single process')
     ev.add_argument('--json', default='', help='write the result table here')
     ev.add_argument('--figures', default='', help='write PNG figures into this folder')
     ev.set_defaults(func=cmd_evaluate)

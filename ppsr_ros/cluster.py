@@ -85,7 +85,7 @@ class DaskRunner:
         if not columns or not columns[0]:
             return []
         # arguments shared by every task (features, projections) are sent to the workers once
-        shared = [self.client.scatter(col[0], broadcast=True, hash=False)
+        shared = [self.client.scatter([col[0]], broadcast=True, hash=False)[0]  # in a list: one object, not each item
                   if len(col) > 1 and all(c is col[0] for c in col) and _large(col[0]) else None for col in columns]
         args = [[shared[j]] * len(col) if shared[j] is not None else col for j, col in enumerate(columns)]
         futures = self.client.map(fn, *args, pure=False)
@@ -111,11 +111,11 @@ class DaskRunner:
 
 
 def _large(value: Any) -> bool:
-    """Whether an argument is worth scattering (arrays inside, or a tuple of them)."""
+    """Whether an argument shared by every task is worth sending once (anything but a small value)."""
     import numpy as np
 
-    if isinstance(value, tuple):
-        return any(_large(v) for v in value)
+    if isinstance(value, (int, float, str, bool, bytes, type(None))):
+        return False
     if isinstance(value, np.ndarray):
         return value.nbytes > 1 << 16
-    return hasattr(value, '__dataclass_fields__')
+    return True

@@ -9,6 +9,7 @@ failed episode counts ``max_steps`` (so means are lower bounds of the true means
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -23,8 +24,9 @@ from ppsr_ros.planning import Policy
 from ppsr_ros.states import StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import get_world
+from sim_nodes.streams import counter_integers, stream_key
 
-__all__ = ['EpisodeStats', 'evaluate_agent', 'make_env', 'optimal_row', 'reward_fn', 'run_evaluation',
+__all__ = ['EpisodeStats', 'evaluate_agent', 'make_env', 'optimal_row', 'reward_fn', 'run_agent', 'run_evaluation',
            'simulate_traces']
 
 FloatArray = NDArray[np.float64]
@@ -78,7 +80,8 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
                    tracker: StateTracker | None = None, dims: Sequence[int] | None = None,
                    record_actions: bool = False, starts: FloatArray | None = None, noise: float | None = None,
-                   timings: dict[str, float] | None = None) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
+                   timings: dict[str, float] | None = None, first_id: int = 0
+                   ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
     Args:
@@ -89,16 +92,19 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         noise: the sensors' noise; the world's default when omitted.
         timings: when given, seconds spent per stage are added to it: ``decide`` (policy look-up),
             ``simulate`` (dynamics and sensing), ``reward`` and ``filter``.
+        first_id: the id of the first episode: episode ``i``'s sensor noise and random actions are
+            functions of the seed and its id alone (:mod:`sim_nodes.streams`), so a share of the starts
+            run elsewhere with their ids (:func:`evaluate_sharded`) has the outcomes they have here.
 
     The start poses come from ``seed`` alone, so every agent starts from the same poses. The goal is
     judged with the paper's reward function (the goal test is the same under every scheme).
     """
     w = get_world(world)
-    env = w.make_env(episodes, layout=layout, seed=seed, noise=noise)
+    env = w.make_env(episodes, layout=layout, seed=seed, noise=noise, first_id=first_id)
     if starts is not None:
         given = np.asarray(starts, dtype=np.float64).reshape(episodes, -1)
         env.reset(given.squeeze(-1) if w.state_dim == 1 else given)
-    rng = np.random.default_rng(seed + 12345)
+    action_key = stream_key(seed, 12345)
     rewards = w.rewards(layout, 'paper')
     raw0 = env.observe()
     obs0 = raw0.reshape(episodes, -1) / w.obs_scale
@@ -119,7 +125,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
             break
         clock.start()
         if kind == 'random':
-            actions = rng.integers(0, w.n_actions, size=episodes)[rows]  # the same stream whatever has finished
+            actions = counter_integers(action_key, env.ids[rows], np.full(len(rows), t), w.n_actions)
         elif kind == 'oracle':
             assert policy is not None
             actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric))
@@ -188,10 +194,39 @@ def optimal_row(world: str, *, layout: str, episodes: int, seed: int, max_steps:
     return row, steps
 
 
+def _agent_share(kind: str, model: Any, policy: Policy | None, common: dict[str, Any], first_id: int,
+                 starts: FloatArray) -> EpisodeStats:
+    """One share of an agent's starts (a task of :func:`run_evaluation` on a runner)."""
+    if model is not None:
+        policy = model.policy()
+    stats, _ = evaluate_agent(kind, policy=policy, tracker=model.make_tracker() if model is not None else None,
+                              starts=starts, first_id=first_id, **dict(common, episodes=len(starts)))
+    return stats
+
+
+def run_agent(kind: str, *, common: dict[str, Any], starts: FloatArray, model: Any = None,
+              policy: Policy | None = None, runner: Any = None, shares: int = 1) -> EpisodeStats:
+    """An agent on ``starts`` (``model``'s policy and state, or ``policy`` on the true pose, or random),
+    here or in ``shares`` shares of the starts on ``runner`` (:mod:`ppsr_ros.partitions`); the outcome
+    of each start is the same either way (its noise and random actions are functions of its index)."""
+    n = len(starts)
+    if runner is None or shares <= 1 or n < 2:
+        return _agent_share(kind, model, policy, common, 0, starts)
+    if policy is not None:
+        policy = dataclasses.replace(policy, _cache={})  # what is sent: the arrays, not a built look-up
+    edges = np.linspace(0, n, min(shares, n) + 1).astype(int)
+    parts = runner.map(_agent_share, [kind] * (len(edges) - 1), [model] * (len(edges) - 1),
+                       [policy] * (len(edges) - 1), [common] * (len(edges) - 1), edges[:-1].tolist(),
+                       [starts[lo:hi] for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
+    return EpisodeStats(np.concatenate([p.steps for p in parts]), np.concatenate([p.success for p in parts]),
+                        np.concatenate([p.reward for p in parts]))
+
+
 def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,
                    layout: str | None = None, subsets: bool | Collection[str] = False,
                    optimum_starts: int | None = 500, keep_steps: bool = False,
-                   report: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+                   report: Callable[[dict[str, Any]], None] | None = None, runner: Any = None,
+                   shares: int = 1) -> dict[str, Any]:
     """The closed-loop evaluation of some models (``(name, PsrModel)`` pairs) on the same starts.
 
     Rows: the exact optimum (on the first ``optimum_starts`` starts; every row's ``ratio_to_optimal``
@@ -199,7 +234,9 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     planner on the true pose, with as many belief points as the models, one per planning protocol
     among the models (``paper``: the paper's settings; ``best``: k and gamma chosen on selection
     starts); each model on the state its policy was planned on. ``keep_steps``: each row also holds
-    its per-episode ``steps`` (for paired comparisons). With ``subsets``: every coordinate
+    its per-episode ``steps`` (for paired comparisons). ``runner``/``shares``: each agent's starts are
+    split into ``shares`` tasks on a runner (a Dask cluster: ``ppsr evaluate --scheduler``), with the
+    same per-start outcomes as in one process. With ``subsets``: every coordinate
     subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many),
     and the best one is reported on these episodes as another row. ``subsets`` may name the models
     to do this for (default: all or none).
@@ -241,7 +278,9 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         rows.append(row)
         show(row)
 
-    add('random', 'random', [], evaluate_agent('random', **common)[0])
+    starts = get_world(world).make_env(episodes, layout=layout, seed=seed).poses.copy()
+    spread = dict(common=common, starts=starts, runner=runner, shares=shares)
+    add('random', 'random', [], run_agent('random', **spread))
     protocols: dict[str, tuple[int, int]] = {}
     for _, m in models:
         p = m.meta['policy']
@@ -251,7 +290,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     for proto, (n_plan, steps) in sorted(protocols.items()):
         oracle, chosen = plan_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps)
         oracle.require_converged()
-        add(f'oracle (true pose, {proto})', 'oracle', [], evaluate_agent('oracle', policy=oracle, **common)[0],
+        add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
             rewards=chosen['rewards'])
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
@@ -259,7 +298,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         method, d = m.meta['method'], int(m.meta['dim'])
         p = m.meta['policy']
         proto, state = p.get('protocol', 'paper'), m.state_kind
-        stats, _ = evaluate_agent('belief', policy=m.policy(), tracker=m.make_tracker(), **common)
+        stats = run_agent('belief', model=m, **spread)
         add(f'{method} d={d} {proto} ({name})', method, list(range(d)), stats, model=name, protocol=proto, state=state,
             rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'])
         if name not in with_subsets:
@@ -278,7 +317,8 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         selections[name] = {'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
         pol = plan(m.experience(), world, dims=best[1], **opts)
-        s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], **common)
+        s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], starts=starts,
+                              **common)
         add(f'{method} best subset {[i + 1 for i in best[1]]} {proto} ({name})', method, best[1], s, model=name,
             protocol=proto, state=state,
             selected_on={'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'mean_steps': best[0]})

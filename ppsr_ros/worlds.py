@@ -55,7 +55,7 @@ class World:
     """The record of one world (see the module docstring)."""
 
     name: str
-    make_env: Callable[..., Any]                     # (n, *, layout, seed, noise) -> env with observe/step/reset/poses
+    make_env: Callable[..., Any]                     # (n, *, layout, seed, noise, first_id) -> env
     obs_scale: float                                 # raw observation / obs_scale = what the learner sees
     label_metric: str                                # for label_vectors
     n_actions: int
@@ -168,8 +168,10 @@ def _room_rewards(layout: str, scheme: str) -> RewardFn:
     return rewards
 
 
-def _room_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None) -> room_world.RoomEnv:
-    return room_world.RoomEnv(n, layout=layout, seed=seed, **({} if noise is None else {'noise': noise}))
+def _room_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None,
+              first_id: int = 0) -> room_world.RoomEnv:
+    return room_world.RoomEnv(n, layout=layout, seed=seed, first_id=first_id,
+                              **({} if noise is None else {'noise': noise}))
 
 
 def _room_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200
@@ -216,8 +218,9 @@ def _pen_rewards(layout: str, scheme: str) -> RewardFn:
     return rewards
 
 
-def _pen_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None) -> pen_world.PenEnv:
-    return pen_world.PenEnv(n, seed=seed, **({} if noise is None else {'noise': noise}))
+def _pen_env(n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None,
+             first_id: int = 0) -> pen_world.PenEnv:
+    return pen_world.PenEnv(n, seed=seed, first_id=first_id, **({} if noise is None else {'noise': noise}))
 
 
 def _pen_optimal(starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_nodes.streams import counter_normal, stream_key
+
 __all__ = ['ALIAS', 'FINGERS', 'GOAL', 'N_ACTIONS', 'PUSHES', 'TAXELS', 'PenEnv', 'PenWorld', 'rewards']
 
 FINGERS = 3
@@ -111,9 +113,10 @@ class PenEnv:
         n: number of pens.
         seed: seed of the start-angle and noise streams.
         noise: standard deviation of the Gaussian taxel noise.
+        first_id: id of the first pen (its noise stream; see :class:`sim_nodes.room.RoomEnv`).
     """
 
-    def __init__(self, n: int = 1, *, seed: int | None = 0, noise: float = 0.02) -> None:
+    def __init__(self, n: int = 1, *, seed: int | None = 0, noise: float = 0.02, first_id: int = 0) -> None:
         if n < 1:
             raise ValueError(f'n must be >= 1, got {n}')
         if noise < 0 or not np.isfinite(noise):
@@ -122,7 +125,9 @@ class PenEnv:
         self.n = n
         self.noise = float(noise)
         self._rng = np.random.default_rng(seed)
-        self._noise_rng = np.random.default_rng(None if seed is None else seed + 1)
+        self._noise_key = stream_key(seed, 1)  # robot i's t-th observation: a function of (seed, i, t)
+        self.ids = first_id + np.arange(n, dtype=np.int64)
+        self._draws = np.zeros(n, dtype=np.int64)
         self.angles = self.world.sample_angles(self._rng, n)
         self.collided = np.zeros(n, dtype=bool)
 
@@ -152,16 +157,18 @@ class PenEnv:
 
     def step(self, actions: NDArray[np.integer], *, rows: NDArray[np.intp] | None = None) -> FloatArray:
         """Advance every pen by its push; returns the new readings (only ``rows``' when given)."""
-        idx = slice(None) if rows is None else rows
+        idx = np.arange(self.n) if rows is None else np.asarray(rows)
         self.angles[idx], self.collided[idx] = self.world.step(self.angles[idx], actions)
-        return self._observe(self.angles[idx])
+        return self._observe(idx)
 
     def observe(self) -> FloatArray:
         """Readings of the current angles, with the configured noise."""
-        return self._observe(self.angles)
+        return self._observe(np.arange(self.n))
 
-    def _observe(self, angles: FloatArray) -> FloatArray:
-        clean = self.world.pressures(angles)
+    def _observe(self, idx: NDArray[np.intp]) -> FloatArray:
+        clean = self.world.pressures(self.angles[idx])
         if self.noise == 0.0:
             return clean
-        return clean + self._noise_rng.normal(0.0, self.noise, size=clean.shape)
+        noise = counter_normal(self._noise_key, self.ids[idx], self._draws[idx], int(np.prod(clean.shape[1:])))
+        self._draws[idx] += 1
+        return clean + self.noise * noise.reshape(clean.shape)

@@ -45,6 +45,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_nodes.streams import counter_normal, stream_key
+
 __all__ = [
     'ACTIONS',
     'COLOURS',
@@ -379,9 +381,13 @@ class RoomEnv:
         layout: ``'paper'`` or ``'swapped'``.
         seed: seed of the start-pose and noise streams.
         noise: standard deviation of additive Gaussian pixel noise, in uint8 units (0 = none).
+        first_id: id of the first robot: robot ``i``'s noise depends on the seed, its id and how many
+            images it has seen, not on the others (:mod:`sim_nodes.streams`); a share of a larger
+            evaluation takes the ids of its starts there.
     """
 
-    def __init__(self, n: int = 1, *, layout: str = 'paper', seed: int | None = 0, noise: float = 0.0) -> None:
+    def __init__(self, n: int = 1, *, layout: str = 'paper', seed: int | None = 0, noise: float = 0.0,
+                 first_id: int = 0) -> None:
         if n < 1:
             raise ValueError(f'n must be >= 1, got {n}')
         if noise < 0 or not np.isfinite(noise):
@@ -390,7 +396,9 @@ class RoomEnv:
         self.n = n
         self.noise = float(noise)
         self._rng = np.random.default_rng(seed)
-        self._noise_rng = np.random.default_rng(None if seed is None else seed + 1)
+        self._noise_key = stream_key(seed, 1)  # robot i's t-th observation: a function of (seed, i, t)
+        self.ids = first_id + np.arange(n, dtype=np.int64)
+        self._draws = np.zeros(n, dtype=np.int64)
         self.poses = self.world.sample_poses(self._rng, n)
         self.collided = np.zeros(n, dtype=bool)
 
@@ -430,17 +438,20 @@ class RoomEnv:
         With ``rows``, only those robots move (``actions`` has one entry per row) and only their
         images are returned: the evaluation stops paying for finished episodes.
         """
-        idx = slice(None) if rows is None else rows
+        idx = np.arange(self.n) if rows is None else np.asarray(rows)
         self.poses[idx], self.collided[idx] = self.world.step(self.poses[idx], actions)
-        return self._observe(self.poses[idx])
+        return self._observe(idx)
 
     def observe(self) -> NDArray[np.uint8]:
         """Images of the current poses (with pixel noise when configured)."""
-        return self._observe(self.poses)
+        return self._observe(np.arange(self.n))
 
-    def _observe(self, poses: FloatArray) -> NDArray[np.uint8]:
+    def _observe(self, idx: NDArray[np.intp]) -> NDArray[np.uint8]:
+        poses = self.poses[idx]
         if self.noise == 0.0:
             return self.world.render(poses)
         image = self.world.render_float(poses) * 255.0
-        image += self._noise_rng.normal(0.0, self.noise, size=image.shape)
+        noise = counter_normal(self._noise_key, self.ids[idx], self._draws[idx], int(np.prod(image.shape[1:])))
+        self._draws[idx] += 1
+        image += self.noise * noise.reshape(image.shape)
         return np.clip(np.rint(image), 0, 255).astype(np.uint8)

@@ -10,15 +10,15 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-# the quick benchmarks take about 2.5 minutes idle and longer with the cores busy: their own deadline (600 s)
+# the quick benchmarks take about 2.5 minutes idle and longer with the cores busy: their own deadline (900 s)
 # bounds them, not the suite's default per-test timeout
-pytestmark = [pytest.mark.slow, pytest.mark.topic, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.slow, pytest.mark.topic, pytest.mark.timeout(1200)]
 
 
 def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path) -> None:
     out = tmp_path / 'bench'
     done = subprocess.run([sys.executable, str(REPO / 'benchmarks' / 'run_all.py'), '--quick', '--out', str(out)],
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     summary = json.loads((tmp_path / 'benchmarks.quick.json').read_text())
     assert summary['failed'] == []

@@ -144,3 +144,40 @@ def test_a_worker_killed_during_training_gives_the_same_model(tmp_path: Path) ->
     model = done['model']
     for name in FITTED:
         assert _relative(getattr(reference, name), getattr(model, name)) <= 1e-10, name
+
+
+# -- the evaluation in shares ---------------------------------------------------------------------------------
+@pytest.mark.parametrize('world, noise', [('room', 6.0), ('pen', None)])
+def test_an_episode_is_the_same_in_any_share_of_the_starts(world: str, noise: float | None) -> None:
+    from ppsr_ros.evaluation import evaluate_agent
+    from ppsr_ros.worlds import get_world
+
+    starts = get_world(world).make_env(120, layout='paper', seed=4).poses.copy()
+    common = dict(world=world, layout='paper', seed=4, max_steps=25, noise=noise, record_actions=True)
+    whole, actions = evaluate_agent('random', episodes=120, starts=starts, **common)
+    steps, taken = [], []
+    for lo, hi in ((0, 7), (7, 64), (64, 120)):
+        s, a = evaluate_agent('random', episodes=hi - lo, starts=starts[lo:hi], first_id=lo, **common)
+        steps.append(s.steps)
+        taken.append(a)
+    assert np.array_equal(np.concatenate(taken), actions)
+    assert np.array_equal(np.concatenate(steps), whole.steps)
+    # and the ids matter: the same starts under other ids are other episodes
+    _, shifted = evaluate_agent('random', episodes=57, starts=starts[7:64], first_id=0, **common)
+    assert not np.array_equal(shifted, actions[7:64])
+
+
+@pytest.mark.slow
+def test_ppsr_evaluate_on_a_local_cluster_has_the_single_process_outcomes(small_room_model: Path) -> None:
+    pytest.importorskip('distributed')
+    from ppsr_ros.cluster import DaskRunner
+    from ppsr_ros.evaluation import run_evaluation
+
+    models = [('m', load_model(small_room_model))]
+    common = dict(episodes=300, seed=5, max_steps=40, optimum_starts=10, keep_steps=True)
+    single = run_evaluation(models, **common)
+    with DaskRunner('local:2') as runner:
+        shared = run_evaluation(models, runner=runner, shares=5, **common)
+    assert [r['name'] for r in single['agents']] == [r['name'] for r in shared['agents']]
+    for a, b in zip(single['agents'], shared['agents'], strict=True):
+        assert a['steps'] == b['steps'], a['name']
