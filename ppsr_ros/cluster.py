@@ -58,7 +58,7 @@ class DaskRunner:
             if m:
                 # processes, one thread each: the numpy work holds the GIL for long stretches; loopback only
                 self._cluster = LocalCluster(n_workers=int(m.group(1)), threads_per_worker=1, processes=True,
-                                             host='127.0.0.1', dashboard_address=':0' if dashboard else None)
+                                             host='127.0.0.1', dashboard_address='127.0.0.1:0' if dashboard else None)
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(scheduler, timeout='30s')

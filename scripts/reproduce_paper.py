@@ -3,6 +3,7 @@
     python scripts/reproduce_paper.py --bag paper=BAG [--bag swapped=BAG] [--bag pen=BAG]
                                       [--seeds 0 1 2] [--episodes 10000] [--protocols paper best]
     python scripts/reproduce_paper.py --summarise     # only rebuild results/evaluation/README.md
+    python scripts/reproduce_paper.py ... --scheduler local:2   # the cells as tasks on a Dask cluster
 
 For each task (room layout, or ``pen``) and training seed: one spectral and one P-PSR model at
 d = ``--dim`` (m = 20, 5000 training traces of 7 steps, the paper's feature sizes), each planned
@@ -155,19 +156,51 @@ def main() -> None:
                              'budget) instead of making them again')
     parser.add_argument('--protocols', nargs='+', default=['paper', 'best'], choices=['paper', 'best'])
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
+    parser.add_argument('--scheduler', default=None, help='run the cells as Dask tasks: a scheduler address or '
+                        'local:N (the cells are independent; each writes its own file)')
     args = parser.parse_args()
     out_dir = Path(args.out)
     (out_dir / 'models').mkdir(parents=True, exist_ok=True)
+    todo = []
     for spec in args.bag:
         task, bag = spec.split('=', 1)
         for seed in args.seeds:
             out = out_dir / f'{task}_seed{seed}.json'
             if out.exists():
                 print(f'[{task} seed {seed}] done already: {out}', flush=True)
-                continue
-            result = run_cell(task, bag, seed, args, out_dir)
-            out.write_text(json.dumps(result) + '\n')
+            else:
+                todo.append((task, bag, seed))
+    started = time.monotonic()
+    if not args.scheduler:
+        for task, bag, seed in todo:
+            print(run_and_write(task, bag, seed, args, out_dir), flush=True)
             summarise(out_dir)
+    else:
+        # each cell (task, seed: train, plan, evaluate) is a task; a finished cell is on disk, so a rerun resumes
+        from distributed import as_completed
+
+        from ppsr_ros.cluster import DaskRunner
+
+        with DaskRunner(args.scheduler, dashboard=True) as runner:
+            print(f'scheduler {args.scheduler}: {runner.workers} worker(s), {len(todo)} cell(s); dashboard '
+                  f'{runner.dashboard or "not served (pip install bokeh to have one)"}', flush=True)
+            futures = [runner.client.submit(run_and_write, task, bag, seed, args, out_dir, pure=False)
+                       for task, bag, seed in todo]
+            for future in as_completed(futures):
+                print(future.result(), flush=True)
+                summarise(out_dir)
+    print(f'{len(todo)} cell(s) in {time.monotonic() - started:.1f} s'
+          + (f' on {args.scheduler}' if args.scheduler else ''), flush=True)
+
+
+def run_and_write(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> str:
+    """One cell, written whole to ``<out>/<task>_seed<seed>.json`` (a task on a cluster)."""
+    out = out_dir / f'{task}_seed{seed}.json'
+    result = run_cell(task, bag, seed, args, out_dir)
+    part = out.with_suffix('.json.partial')
+    part.write_text(json.dumps(result) + '\n')
+    part.replace(out)
+    return f'[{task} seed {seed}] wrote {out}'
 
 
 def cell(v: list[float], pct: bool = False) -> str:
