@@ -181,3 +181,22 @@ def test_ppsr_evaluate_on_a_local_cluster_has_the_single_process_outcomes(small_
     assert [r['name'] for r in single['agents']] == [r['name'] for r in shared['agents']]
     for a, b in zip(single['agents'], shared['agents'], strict=True):
         assert a['steps'] == b['steps'], a['name']
+
+
+def test_counter_streams_are_standard_normal_and_independent() -> None:
+    from scipy import stats
+
+    from sim_nodes.streams import counter_integers, counter_normal, stream_key
+
+    key = stream_key(7, 1)
+    z = counter_normal(key, np.arange(4000), np.zeros(4000, np.int64), 50)
+    assert stats.kstest(z.ravel(), 'norm').pvalue > 1e-3
+    later = counter_normal(key, np.arange(4000), np.ones(4000, np.int64), 50)
+    other = counter_normal(stream_key(8, 1), np.arange(4000), np.zeros(4000, np.int64), 50)
+    for a, b in ((z, later), (z, other), (z[:, :-1], z[:, 1:])):  # draw, seed and neighbouring pixels
+        assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < 0.01
+    # a row is a function of (key, robot, draw) only
+    assert np.array_equal(counter_normal(key, np.array([17, 3]), np.array([0, 0]), 50), z[[17, 3]])
+    ints = counter_integers(key, np.arange(60000), np.zeros(60000, np.int64), 6)
+    assert ints.min() == 0 and ints.max() == 5
+    assert stats.chisquare(np.bincount(ints, minlength=6)).pvalue > 1e-3
