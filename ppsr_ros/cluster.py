@@ -13,7 +13,7 @@ with its worker is run again by Dask on another worker and gives the same result
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from ppsr_ros.errors import PpsrError, UsageError
@@ -81,15 +81,22 @@ class DaskRunner:
 
     def map(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> list[Any]:
         """``fn`` on each item, as Dask tasks; results in order (a failed task re-raises its error here)."""
+        return list(self.iterate(fn, *iterables))
+
+    def iterate(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> Iterator[Any]:
+        """As :meth:`map`, yielding each result in order once it is done; a result is let go once yielded."""
         columns = [list(it) for it in iterables]
         if not columns or not columns[0]:
-            return []
+            return
         # arguments shared by every task (features, projections) are sent to the workers once
         shared = [self.client.scatter([col[0]], broadcast=True, hash=False)[0]  # in a list: one object, not each item
                   if len(col) > 1 and all(c is col[0] for c in col) and _large(col[0]) else None for col in columns]
         args = [[shared[j]] * len(col) if shared[j] is not None else col for j, col in enumerate(columns)]
         futures = self.client.map(fn, *args, pure=False)
-        return self.client.gather(futures)
+        for i in range(len(futures)):
+            result = futures[i].result()
+            futures[i] = None  # the cluster may forget it
+            yield result
 
     def everywhere(self, fn: Callable[..., Any], *args: Any) -> None:
         """``fn(*args)`` on every worker and here (e.g. removing what the workers cached)."""

@@ -28,7 +28,7 @@ import os
 import shutil
 import tempfile
 import uuid
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -52,6 +52,9 @@ class Runner(Protocol):
 
     def map(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> list[Any]: ...
 
+    def iterate(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> Iterator[Any]:
+        """As :meth:`map`, but each result in order as soon as it and those before it are done (then let go)."""
+
     def everywhere(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run ``fn(*args)`` once on every machine that runs tasks (and here)."""
 
@@ -61,6 +64,9 @@ class SerialRunner:
 
     def map(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> list[Any]:
         return list(map(fn, *iterables))
+
+    def iterate(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> Iterator[Any]:
+        return map(fn, *iterables)
 
     def everywhere(self, fn: Callable[..., Any], *args: Any) -> None:
         fn(*args)
@@ -386,9 +392,13 @@ class BagPartitions:
         self._own_k(k)
         live = [i for i, s in enumerate(self._scanned) if len(s['chosen'])]
         n = len(live)
-        sums = self._map(_partition_sum, live, [k] * n, [fn] * n, [args] * n, [batch_size] * n)
+        # one bag's sums at a time, in the order of the bags whatever order the workers finish in: the
+        # driver holds the total and one share (each is n_basis^2 floats and more), never all of them
+        sums = self.runner.iterate(_partition_sum, [self.partitions[i] for i in live],
+                                   [self._scanned[i]['chosen'] for i in live], [k] * n, [fn] * n, [args] * n,
+                                   [batch_size] * n)
         total = None
-        for part in sums:  # in the order of the bags, whatever order the workers finished in
+        for part in sums:
             if part is not None:
                 total = _add(total, part)
         report(stage, 1.0)

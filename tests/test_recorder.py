@@ -158,9 +158,10 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(executor, processes,
     _wait_matched(executor, pubs, proc, processes)
     sent_at: list[tuple[float, int]] = []
     t0 = time.time_ns()
-    deadline = time.monotonic() + 3.0
     i = 0
-    while time.monotonic() < deadline:
+    # the condition, not a time: at least 250 messages sent more than a second ago (with the cores
+    # busy 3 s of publishing once gave only 179)
+    while sum(t <= time.monotonic() - 1.0 for t, _ in sent_at[:300]) < 250:
         pub.publish(_make(cls, i, t0))
         sent_at.append((time.monotonic(), i))
         i += 1
