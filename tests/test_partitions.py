@@ -36,9 +36,11 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('method', ['spectral', 'ppsr'])
-def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit(method: str) -> None:
-    make = (lambda: SpectralPSR(**SMALL)) if method == 'spectral' else (lambda: PriorPSR(**SMALL, max_iter=25))
+def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit() -> None:
+    # P-PSR: the spectral path and the priors' rows too (the worker-kill test below fits a spectral one)
+    def make() -> PriorPSR:
+        return PriorPSR(**SMALL, max_iter=25)
+
     memory = make().fit(_in_memory(BAGS, 1200, 5))
     with BagPartitions(BAGS, world='room', k=3, runner=SerialRunner(), traces=1200, seed=5) as source:
         assert source.n_traces == 1200 and source.load_report.episodes == 500
