@@ -5,6 +5,11 @@ learner, its label metric, its no-op (if any), the actions a greedy policy may t
 under each reward scheme, the goal test and the exact optimum. Modules ask the record instead of
 branching on the world's name.
 
+The environment (``make_env(n, *, layout, seed, noise, first_id)``) has ``poses``, ``collided``,
+``reset``, ``observe``, ``step(actions, rows=...)`` and ``ids`` (``first_id + arange(n)``); robot
+``i``'s sensor noise must be a function of the seed, its id and its draw alone
+(:mod:`sim_nodes.streams`), so that the evaluation can run any share of its starts in another process.
+
 Reward schemes (a planning option recorded in the model):
 
 ``paper``

@@ -10,6 +10,7 @@ import pytest
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces
 from ppsr_ros.worlds import WORLDS, World, register
+from sim_nodes.streams import counter_normal, stream_key
 
 CELLS = 8          # a corridor of cells 0..7; the goal is the last one
 LEFT, STAY, RIGHT = 0, 1, 2
@@ -18,11 +19,16 @@ LEFT, STAY, RIGHT = 0, 1, 2
 class CorridorEnv:
     """``n`` robots in a corridor; each sees a noisy one-hot of its cell, moves one cell left or right or stays."""
 
-    def __init__(self, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None) -> None:
+    def __init__(self, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None,
+                 first_id: int = 0) -> None:
         self._rng = np.random.default_rng(seed)
         self.noise = 0.1 if noise is None else noise
         self.cells = self._rng.integers(0, CELLS - 1, size=n)
         self.collided = np.zeros(n, bool)
+        # the record's contract: robot i's noise is a function of (seed, its id, its draw), so that the
+        # evaluation may run any share of the starts elsewhere
+        self.ids = first_id + np.arange(n)
+        self._key, self._draws = stream_key(seed, 1), np.zeros(n, np.int64)
 
     @property
     def poses(self) -> np.ndarray:
@@ -33,9 +39,11 @@ class CorridorEnv:
         self.collided = np.zeros(len(self.cells), bool)
 
     def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
-        cells = self.cells if rows is None else self.cells[rows]
-        obs = np.eye(CELLS)[cells]
-        return obs + self.noise * self._rng.standard_normal(obs.shape)
+        rows = np.arange(len(self.cells)) if rows is None else rows
+        obs = np.eye(CELLS)[self.cells[rows]]
+        noise = counter_normal(self._key, self.ids[rows], self._draws[rows], CELLS)
+        self._draws[rows] += 1
+        return obs + self.noise * noise
 
     def step(self, actions: np.ndarray, *, rows: np.ndarray | None = None) -> np.ndarray:
         rows = np.arange(len(self.cells)) if rows is None else rows
