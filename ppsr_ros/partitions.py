@@ -36,8 +36,10 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from ppsr_ros.errors import BagError
 from ppsr_ros.features import split_trace
 from ppsr_ros.traces import BAG_STRIDE, Episode, LoadReport, Traces, load_episodes, make_traces, subsample_indices
+from ppsr_ros.worlds import get_world
 
 __all__ = ['BagPartitions', 'Partition', 'Runner', 'SerialRunner', 'TraceSource', 'TracesSource', 'drop_cache',
            'load_partition', 'sample_traces']
@@ -215,7 +217,7 @@ def drop_cache(run: str) -> None:
 
 def _read_episodes(p: Partition) -> tuple[list[Episode], LoadReport]:
     if not p.run:
-        return load_episodes([p.path], p.world, min_steps=p.length, bag_offset=p.index)
+        return load_episodes([p.path], p.world, min_steps=p.length, bag_offset=p.index, allow_none=True)
     cache = _cache_dir(p.run) / f'{p.index}.npz'
     if cache.exists():
         with np.load(cache, allow_pickle=False) as z:
@@ -224,7 +226,9 @@ def _read_episodes(p: Partition) -> tuple[list[Episode], LoadReport]:
                 z['ids'], np.split(z['actions'], np.cumsum(z['lengths'] - 1)[:-1]), np.split(z['observations'], cut),
                 np.split(z['states'], cut), np.split(z['collided'], cut), np.split(z['stamps'], cut), strict=True)]
         return episodes, LoadReport()
-    episodes, report = load_episodes([p.path], p.world, min_steps=p.length, bag_offset=p.index)
+    episodes, report = load_episodes([p.path], p.world, min_steps=p.length, bag_offset=p.index, allow_none=True)
+    if not episodes:  # nothing to cache: a bag with no episode long enough adds no traces
+        return episodes, report
     cache.parent.mkdir(parents=True, exist_ok=True)
     part = cache.with_suffix(f'.{os.getpid()}.tmp.npz')
     np.savez(part, ids=np.array([e.episode for e in episodes], np.int64),
@@ -238,7 +242,13 @@ def _read_episodes(p: Partition) -> tuple[list[Episode], LoadReport]:
 def load_partition(p: Partition, chosen: NDArray[np.intp] | None = None) -> tuple[Traces, LoadReport]:
     """The partition's traces (only those at ``chosen``, when given) and what loading dropped."""
     episodes, report = _read_episodes(p)
-    traces = make_traces(episodes, p.length)
+    if not any(len(e.actions) >= p.length for e in episodes):
+        w = get_world(p.world)  # no traces in this bag: an empty share (the others may have some)
+        traces = Traces(np.zeros((0, p.length), np.int64), np.zeros((0, p.length + 1, w.obs_dim)),
+                        np.zeros((0, p.length + 1, w.state_dim)), np.zeros((0, p.length + 1), bool),
+                        np.zeros(0, np.int64), np.zeros(0, np.int64))
+    else:
+        traces = make_traces(episodes, p.length)
     return (traces if chosen is None else _take(traces, chosen)), report
 
 
@@ -258,6 +268,11 @@ def _digests(rows: Sequence[NDArray]) -> NDArray[np.uint8]:
 def _scan(p: Partition, k: int, history_actions: bool) -> dict[str, Any]:
     """Worker: count the partition's traces, check them, and digest their keys."""
     traces, report = load_partition(p)
+    if not len(traces):
+        empty = np.zeros((0, 16), np.uint8)
+        return {'n': 0, 'state_dim': int(traces.states.shape[-1]), 'actions': (0, 0), 'finite': True,
+                'episodes': report.episodes, 'steps': report.steps, 'problems': report.problems,
+                'keys': {'test': empty, 'hist': empty, 'obs': empty}}
     parts = split_trace(traces.actions, traces.observations, k)
     return {'n': len(traces), 'state_dim': int(traces.states.shape[-1]),
             'actions': (int(traces.actions.min()), int(traces.actions.max())),
@@ -321,6 +336,9 @@ class BagPartitions:
         self._scanned = found
         self._offsets = np.cumsum([0] + [len(s['chosen']) for s in found])
         self.n_traces = int(self._offsets[-1])
+        if not self.n_traces:
+            raise BagError(f'no usable episodes of at least {self.length} steps in {", ".join(map(str, paths))}'
+                           + (f' ({found[0]["problems"][0]})' if found and found[0]['problems'] else ''))
         self.state_dim = int(found[0]['state_dim']) if found else 0
         self.load_report = LoadReport(sum(s['episodes'] for s in found), sum(s['steps'] for s in found),
                                       [line for s in found for line in s['problems']])

@@ -124,8 +124,8 @@ def _checked(what: str, where: str, check, value):  # noqa: ANN001, ANN202
         raise BagError(f'{where}: {what}: {exc}') from exc
 
 
-def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1, bag_offset: int = 0
-                  ) -> tuple[list[Episode], LoadReport]:
+def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_steps: int = 1, bag_offset: int = 0,
+                  allow_none: bool = False) -> tuple[list[Episode], LoadReport]:
     """Read the episodes of one or more bags of ``world``.
 
     Episodes with a gap (a missing step), a label without its observation or an action without its
@@ -198,7 +198,7 @@ def load_episodes(paths: Sequence[str | os.PathLike[str]], world: str, *, min_st
                 stamps=np.array([labels[k][0] for k in keys], dtype=np.int64)))
             report.episodes += 1
             report.steps += good - 1
-    if not episodes:
+    if not episodes and not allow_none:  # allow_none: one bag of many, read on its own
         raise BagError(f'no usable episodes of at least {min_steps} steps in {", ".join(map(str, paths))}'
                        + (f' ({report.problems[0]})' if report.problems else ''))
     return episodes, report
