@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ppsr_ros.bagio import BagWriter, qos_dict
+from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import BagError, PpsrError
 from ppsr_ros.node_util import declare, import_type, run_node
 from ppsr_ros.qos import compatible_subscription_qos
@@ -91,6 +92,8 @@ class RecorderNode(Node):
         self._subs: dict[str, Any] = {}
         self.create_timer(0.1, self._discover)
         self.create_timer(flush, self.writer.flush)
+        self.diagnostics = Diagnostics(self, lambda: {'counts': self.counts, 'gaps': dict(self.gaps)},
+                                       warn=('gaps.',))
         self._discover()
         self.get_logger().info(f'recording {", ".join(self._wanted)} into {output}')
 

@@ -45,6 +45,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
 from ppsr_ros.node_util import declare, import_type, run_node, stamp_ns
@@ -169,6 +170,8 @@ class RuntimeNode(Node):
         self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
         self._worker.start()
         self.create_timer(0.01, self._tick)
+        self.diagnostics = Diagnostics(self, self.report, warn=('rejected.', 'diverged', 'resent', 'filter_resets'),
+                                       error=('timed_out',))
         self.get_logger().info(f'model {path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
                                f'id {self.model_id}) for the {self.world} world')
 
@@ -371,13 +374,14 @@ class RuntimeNode(Node):
             self._belief_pub.publish(belief)
 
     def report(self) -> dict[str, Any]:
-        """Counts for the log when the node stops."""
+        """Counts for the log when the node stops, and for ``/diagnostics`` while it runs."""
         out: dict[str, Any] = {'episodes': self.done_episodes, 'actions': self.actions_sent,
                                'rejected': dict(self.rejected), 'diverged': self.diverged,
                                'resent': self.resent, 'timed_out': self.timed_out,
                                'filter_resets': self.filter.resets}
-        if self._timing:
-            t = np.asarray(self._timing) * 1e6
+        timing = list(self._timing)  # one copy under the GIL: the worker thread appends (also read at 1 Hz)
+        if timing:
+            t = np.asarray(timing) * 1e6
             out['median_us'] = {'hand_off': round(float(np.median(t[:, 0])), 1),
                                 'filter_lookup': round(float(np.median(t[:, 1])), 1),
                                 'action_publish': round(float(np.median(t[:, 2])), 1)}

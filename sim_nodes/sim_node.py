@@ -17,6 +17,7 @@ from ppsr_msgs.msg import Action, GroundTruth
 from ppsr_msgs.srv import Reset
 from rclpy.node import Node
 
+from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import PpsrError
 from ppsr_ros.node_util import declare
 from ppsr_ros.qos import RELIABLE, SENSOR
@@ -70,6 +71,8 @@ class SimNode(Node):
         self._gt_pub = self.create_publisher(GroundTruth, 'ground_truth', RELIABLE)
         self.create_subscription(Action, 'action', self._on_action, RELIABLE)
         self.create_service(Reset, 'reset', self._on_reset)
+        self.diagnostics = Diagnostics(self, lambda: {**self.counters, 'episode': self.episode, 'step': self.step},
+                                       warn=('rejected',))
         try:
             self._start(None if self._start_policy == 'random' else self._start_state)
         except ValueError as exc:
