@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -115,9 +114,11 @@ class Subject:
         return True
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        self.proc.wait(timeout=20)
+        from ppsr_ros.supervise import Supervisor
+
+        # SIGINT, then SIGTERM, then SIGKILL, each with a deadline: with the cores busy a node still
+        # compiling its kernels once took longer than 20 s to stop, and a bare wait failed the run
+        Supervisor.stop(self.proc, timeout=60.0)
         self.log.close()
 
 
