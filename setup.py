@@ -14,6 +14,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),  # a parameter file per node
+        (f'share/{PACKAGE}/config/viz', sorted(glob('config/viz/*'))),  # rviz2 config and Foxglove layout
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -11,3 +11,4 @@
     wait_for_subscribers: 0    # start once action has this many subscribers (>= 0)
     observation_timeout: 1.0   # seconds to wait for the observation of an action before asking again (> 0)
     observation_retries: 3     # times an action is sent again before the episode ends as failed (>= 0)
+    autostart: true            # configure and activate at start; false: wait for the lifecycle services (managed node)

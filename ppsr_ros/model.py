@@ -58,6 +58,11 @@ _POLICY_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'policy_backed_up': ('f', ('nP',)),
     'policy_scale': ('f', ('d',)),
 }
+#: the optional pose decoder (ppsr_ros.pose): states of the policy's state kind and their true labels
+_POSE_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    'pose_states': ('f', ('nQ', 'd')),
+    'pose_labels': ('f', ('nQ', 's')),
+}
 _META_KEYS = ('format', 'format_version', 'code_version', 'created', 'world', 'obs_dim', 'n_actions', 'method',
               'dim', 'k', 'bandwidths', 'sources', 'settings', 'training')
 
@@ -124,6 +129,22 @@ class PsrModel:
             'plan_terminal': experience.terminal.astype(bool), 'policy_backed_up': policy.backed_up,
             'policy_scale': policy.scale})
         self.meta['policy'] = {**policy.meta(), **info}
+
+    def attach_pose_decoder(self, states: NDArray[np.float64], labels: NDArray[np.float64]) -> None:
+        """Store the pairs of the pose decoder (:mod:`ppsr_ros.pose`), for the policy's state kind."""
+        self.arrays['pose_states'] = np.asarray(states, np.float64)
+        self.arrays['pose_labels'] = np.asarray(labels, np.float64)
+        self.meta['pose'] = {'state': self.state_kind, 'pairs': int(len(states))}
+
+    def pose_decoder(self):  # noqa: ANN201
+        """The :class:`ppsr_ros.pose.PoseDecoder` of this model, or None (fitted for another state kind, or none)."""
+        from ppsr_ros.pose import PoseDecoder
+        from ppsr_ros.worlds import get_world
+
+        if 'pose_states' not in self.arrays or self.meta.get('pose', {}).get('state') != self.state_kind:
+            return None
+        return PoseDecoder(self.arrays['pose_states'], self.arrays['pose_labels'],
+                           get_world(self.meta['world']).heading_index)
 
     @property
     def has_policy(self) -> bool:
@@ -324,6 +345,17 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
         dims['nP'] = a['plan_actions'].shape[0] if a['plan_actions'].ndim == 1 else -1
     if 'policy' in meta:
         _validate_policy_meta(path, meta['policy'])
+    if any(k in a for k in _POSE_ARRAYS) or 'pose' in meta:
+        from ppsr_ros.worlds import get_world
+
+        missing = [k for k in _POSE_ARRAYS if k not in a]
+        pose = meta.get('pose')
+        if missing or not isinstance(pose, dict) or not isinstance(pose.get('state'), str):
+            raise ModelError(f'{path}: an incomplete pose decoder (arrays {", ".join(missing) or "present"}, '
+                             f'meta pose {pose!r:.60})')
+        specs.update(_POSE_ARRAYS)
+        dims['nQ'] = a['pose_states'].shape[0] if a['pose_states'].ndim == 2 else -1
+        dims['s'] = get_world(meta['world']).state_dim
     for name, (kind, spec) in specs.items():
         arr = a[name]
         want = tuple(dims[s] for s in spec)

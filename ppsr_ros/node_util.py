@@ -15,7 +15,8 @@ from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
-__all__ = ['declare', 'import_type', 'run_node', 'stamp_ns', 'time_from_ns']
+__all__ = ['autostart', 'declare', 'import_type', 'lifecycle_label', 'pose_message', 'run_node', 'stamp_ns',
+           'time_from_ns']
 
 N = TypeVar('N', bound=Node)
 
@@ -69,6 +70,55 @@ def declare(node: Node, name: str, default: Any, description: str, *, low: float
     return value
 
 
+def autostart(node: Any) -> None:
+    """Configure and activate a lifecycle node at once (its ``autostart`` parameter), as a plain node starts.
+
+    Raises:
+        PpsrError: when a transition fails, with the node's reason (``node.failure``).
+    """
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    for step, trigger in (('configure', node.trigger_configure), ('activate', node.trigger_activate)):
+        if trigger() != TransitionCallbackReturn.SUCCESS:
+            raise PpsrError(getattr(node, 'failure', '') or f'the {step} transition failed')
+
+
+def lifecycle_label(node: Any) -> str:
+    """The lifecycle state of a managed node (``unconfigured``, ``inactive``, ``active``, ...)."""
+    # rclpy (Jazzy) has no public getter; its own trigger_shutdown reads the state machine the same way
+    return str(node._state_machine.current_state[1])  # noqa: SLF001
+
+
+#: where a planar axis goes in a ROS pose covariance (row-major 6 x 6 over x, y, z, roll, pitch, yaw)
+_COVARIANCE_INDEX = {'x': 0, 'y': 7, 'yaw': 35}
+
+
+def pose_message(axes: tuple[str, ...], values: Any, stamp: Any, frame_id: str, variance: Any = None) -> Any:
+    """A state as ``geometry_msgs/PoseStamped`` (or, with ``variance``, ``PoseWithCovarianceStamped``).
+
+    ``axes`` names what each value is (``x``, ``y``, ``yaw``: a world record's ``pose_axes``); the
+    axes a state does not have are 0, with a variance of 0 in the covariance.
+    """
+    import math
+
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+
+    pose = dict(zip(axes, (float(v) for v in values), strict=True))
+    msg = PoseStamped() if variance is None else PoseWithCovarianceStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    target = msg.pose if variance is None else msg.pose.pose
+    target.position.x, target.position.y = pose.get('x', 0.0), pose.get('y', 0.0)
+    yaw = pose.get('yaw', 0.0)
+    target.orientation.z, target.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    if variance is not None:
+        cov = [0.0] * 36
+        for axis, v in zip(axes, variance, strict=True):
+            cov[_COVARIANCE_INDEX[axis]] = float(v)
+        msg.pose.covariance = cov
+    return msg
+
+
 def import_type(name: str) -> Any:
     """The rclpy message class of a ``pkg/msg/Name`` type name."""
     pkg, kind, cls = name.split('/')
@@ -115,8 +165,9 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except PpsrError as exc:  # invalid parameters: one line, non-zero exit
-        print(f'error: {exc}', file=sys.stderr)
-        code = 1
+        if rclpy.ok():  # (else a SIGINT shut the context down while the node was starting: a clean stop)
+            print(f'error: {exc}', file=sys.stderr)
+            code = 1
     except Exception:
         # a SIGINT while the node was still being built shuts the context down under it, and rcl then
         # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop

@@ -29,12 +29,15 @@ def compatible_subscription_qos(offered: list[QoSProfile], *, depth: int = 1000)
     """The subscription QoS that matches every offered publisher QoS without losing data needlessly.
 
     Reliable when every publisher is reliable, best effort otherwise (a reliable subscription does not
-    match a best-effort publisher); always volatile (it matches both durabilities).
+    match a best-effort publisher); transient local when every publisher is (a latched topic such as the
+    room's ``markers``: what was published before the subscription is delivered too), else volatile (it
+    matches both durabilities). rosbag2 chooses the same way.
     """
     reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )

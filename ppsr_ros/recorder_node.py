@@ -17,32 +17,40 @@ import time
 from typing import Any
 
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ppsr_ros.bagio import BagWriter, qos_dict
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import BagError, PpsrError
-from ppsr_ros.node_util import declare, import_type, run_node
+from ppsr_ros.node_util import autostart, declare, import_type, lifecycle_label, run_node
 from ppsr_ros.qos import compatible_subscription_qos
 
 __all__ = ['RecorderNode', 'main']
 
 _DRAIN = 256  # messages taken per executor wake-up, at most
 
-DEFAULT_TOPICS = ['action', 'ground_truth', 'camera/image_raw', 'tactile/pressures', 'belief']
+DEFAULT_TOPICS = ['action', 'ground_truth', 'camera/image_raw', 'tactile/pressures', 'belief', 'pose', 'pose_estimate',
+                  'markers']
 
 
-class RecorderNode(Node):
-    """The recorder.
+class RecorderNode(LifecycleNode):
+    """The recorder, a managed (lifecycle) node.
 
     Parameters: ``output`` (bag directory, required, must not exist), ``topics`` (relative names are
     resolved in the node's namespace; default: every ppsr_ros topic), ``max_file_bytes`` (0 = no
     split), ``max_file_seconds`` (0 = no split), ``flush_period`` (s, <= 1), ``compression``
     (``zstd`` | ``lz4`` | ``none``), ``chunk_bytes``, ``file_stem`` (``.mcap`` names, default: the
     bag directory's name), ``custom_data`` (``key=value`` strings: the bag's ``custom_data``, kept in
-    every file so that ``ppsr recover`` can rebuild it).
+    every file so that ``ppsr recover`` can rebuild it), ``autostart`` (true: configure and activate at
+    once).
+
+    Lifecycle: *configure* creates the bag and subscribes to the topics as their publishers appear;
+    *activate* starts (or resumes) recording; *deactivate* pauses: what arrives is counted as ``paused``
+    and not written, the bag stays open and its chunk in progress is flushed; *cleanup* closes the bag
+    (a later configure needs an ``output`` that does not exist yet); *shutdown* closes it and ends the
+    process.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -60,12 +68,14 @@ class RecorderNode(Node):
         declare(self, 'file_stem', '', '.mcap files are named <file_stem>_<i>.mcap (default: the bag directory name)')
         declare(self, 'custom_data', Parameter.Type.STRING_ARRAY,
                 'key=value strings: the bag custom_data, kept in every file')
-        output = str(self.get_parameter('output').value)
-        if not output:
+        declare(self, 'autostart', True,
+                'configure and activate at start (false: wait for the lifecycle services, as a managed node)')
+        self.output = str(self.get_parameter('output').value)
+        if not self.output:
             raise PpsrError('parameter output (the bag directory to create) is required')
-        flush = float(self.get_parameter('flush_period').value)
-        if not 0 < flush <= 1.0:
-            raise PpsrError(f'parameter flush_period must be in (0, 1] s, got {flush}')
+        self.flush_period = float(self.get_parameter('flush_period').value)
+        if not 0 < self.flush_period <= 1.0:
+            raise PpsrError(f'parameter flush_period must be in (0, 1] s, got {self.flush_period}')
         self._wanted = [self.resolve_topic_name(t) for t in self.get_parameter('topics').value]
         try:
             pairs = list(self.get_parameter('custom_data').value)
@@ -73,29 +83,75 @@ class RecorderNode(Node):
             pairs = []
         if any('=' not in p or not p.split('=', 1)[0] for p in pairs):
             raise PpsrError(f'parameter custom_data must hold key=value strings, got {pairs}')
-        custom = dict(p.split('=', 1) for p in pairs)
-        try:
-            self.writer = BagWriter(
-                output,
-                max_file_bytes=int(self.get_parameter('max_file_bytes').value),
-                max_file_seconds=float(self.get_parameter('max_file_seconds').value),
-                chunk_bytes=int(self.get_parameter('chunk_bytes').value),
-                compression=str(self.get_parameter('compression').value),
-                file_stem=str(self.get_parameter('file_stem').value), custom=custom)
-        except BagError as exc:
-            raise PpsrError(str(exc)) from exc
+        self._custom = dict(p.split('=', 1) for p in pairs)
+        self.writer: BagWriter | None = None  # open from configure to cleanup
+        self.failure = ''
+        self.recording = False  # lifecycle state active
+        self.paused = 0         # messages that came while inactive (not written)
         self.gaps: dict[str, int] = {}
         self._busy_s = 0.0       # seconds inside the subscription callbacks
         self._wakeups = 0        # callbacks run by the executor
         self._in_callbacks = 0   # messages they recorded
         self._single_pub: dict[str, bool] = {}
         self._subs: dict[str, Any] = {}
-        self.create_timer(0.1, self._discover)
-        self.create_timer(flush, self.writer.flush)
-        self.diagnostics = Diagnostics(self, lambda: {'counts': self.counts, 'gaps': dict(self.gaps)},
+        self._flush_timers: list[Any] = []
+        self.done = False
+        self.diagnostics = Diagnostics(self, lambda: {'lifecycle': lifecycle_label(self), 'counts': self.counts,
+                                                      'gaps': dict(self.gaps), 'paused': self.paused},
                                        warn=('gaps.',))
+        self._autostart = bool(self.get_parameter('autostart').value)
+        if self._autostart:
+            try:
+                autostart(self)  # a failure ends the process with its one-line reason
+            except BaseException:  # (a SIGINT meanwhile too): release what configure made, then stop
+                self.stop()
+                raise
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Create the bag and start subscribing (nothing is written before activate)."""
+        try:
+            self.writer = BagWriter(
+                self.output,
+                max_file_bytes=int(self.get_parameter('max_file_bytes').value),
+                max_file_seconds=float(self.get_parameter('max_file_seconds').value),
+                chunk_bytes=int(self.get_parameter('chunk_bytes').value),
+                compression=str(self.get_parameter('compression').value),
+                file_stem=str(self.get_parameter('file_stem').value), custom=self._custom)
+        except BagError as exc:
+            self.failure = str(exc)
+            if not self._autostart:  # else the process exits with this reason as its one line
+                self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self.gaps, self._single_pub, self._subs = {}, {}, {}
+        self._flush_timers = [self.create_timer(0.1, self._discover),
+                              self.create_timer(self.flush_period, self.writer.flush)]
         self._discover()
-        self.get_logger().info(f'recording {", ".join(self._wanted)} into {output}')
+        self.get_logger().info(f'recording {", ".join(self._wanted)} into {self.output} once active')
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start or resume writing."""
+        self.recording = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Pause: keep the bag open, flush what is written, count (not write) what comes."""
+        self.recording = False
+        if self.writer is not None:
+            self.writer.flush()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the bag and unsubscribe."""
+        self.stop()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the bag (if open) and end the process."""
+        self.stop()
+        self.done = True
+        return super().on_shutdown(state)
 
     def _discover(self) -> None:
         for topic in self._wanted:
@@ -136,13 +192,16 @@ class RecorderNode(Node):
 
         def record(data: bytes, info: dict[str, Any]) -> None:
             nonlocal prev
-            # Log time: when this node's DDS reader received the message, not when Python got to
-            # it -- a drained batch would otherwise share one time. Publish time: the sender's stamp.
-            write(topic, info.get('received_timestamp') or time_ns(), data, info.get('source_timestamp') or 0)
             seq = info.get('publication_sequence_number') or 0
             if seq > prev + 1 and prev >= 0 and single[topic]:
                 gaps[topic] += seq - prev - 1
             prev = seq
+            if not self.recording:  # inactive: counted, not written
+                self.paused += 1
+                return
+            # Log time: when this node's DDS reader received the message, not when Python got to
+            # it -- a drained batch would otherwise share one time. Publish time: the sender's stamp.
+            write(topic, info.get('received_timestamp') or time_ns(), data, info.get('source_timestamp') or 0)
 
         def on_message(data: bytes, info: dict[str, Any]) -> None:
             started = time.perf_counter()
@@ -167,13 +226,27 @@ class RecorderNode(Node):
     @property
     def counts(self) -> dict[str, int]:
         """Messages recorded per subscribed topic."""
-        return {topic: self.writer.topics[topic].count for topic in self._subs}
+        writer = self.writer
+        return {} if writer is None else {topic: writer.topics[topic].count for topic in list(self._subs)}
 
-    def stop(self) -> dict[str, Any]:
-        """Close the bag; returns the per-topic report."""
-        self.writer.close()
-        report: dict[str, Any] = {'bag': str(self.writer.path), 'counts': self.counts,
-                                  'gaps': dict(self.gaps)}
+    def stop(self) -> dict[str, Any] | None:
+        """Close the bag (if one is open) and unsubscribe; returns the per-topic report."""
+        self.recording = False
+        writer = self.writer
+        if writer is None:
+            return None
+        for timer in self._flush_timers:
+            timer.cancel()
+            self.destroy_timer(timer)
+        self._flush_timers = []
+        counts = self.counts
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs = {}
+        self.writer = None
+        writer.close()
+        report: dict[str, Any] = {'bag': str(writer.path), 'counts': counts, 'gaps': dict(self.gaps),
+                                  'paused': self.paused}
         if self._in_callbacks:
             report['per_message_us_in_callbacks'] = round(1e6 * self._busy_s / self._in_callbacks, 2)
             report['messages_per_wakeup'] = round(self._in_callbacks / self._wakeups, 1)
@@ -189,7 +262,7 @@ def main(args: list[str] | None = None) -> int:
         node.stop()
         return 0
 
-    return run_node(lambda: RecorderNode(), args, on_exit=on_exit)
+    return run_node(lambda: RecorderNode(), args, finished=lambda n: n.done, on_exit=on_exit)
 
 
 if __name__ == '__main__':

@@ -39,16 +39,17 @@ import time
 from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from ppsr_msgs.msg import Action, Belief
 from ppsr_msgs.srv import Reset
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
-from ppsr_ros.node_util import declare, import_type, run_node, stamp_ns
+from ppsr_ros.node_util import autostart, declare, import_type, lifecycle_label, pose_message, run_node, stamp_ns
 from ppsr_ros.qos import RELIABLE, SENSOR
 from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
@@ -59,15 +60,23 @@ _EARLY_KEPT = 16  # observations kept while the reset's answer is on its way
 REJECT_KINDS = (*BAD_OBSERVATION_KINDS, 'stamp', 'duplicate', 'queue_full')
 
 
-class RuntimeNode(Node):
-    """The runtime.
+class RuntimeNode(LifecycleNode):
+    """The runtime, a managed (lifecycle) node.
 
     Parameters: ``model`` (model file, required), ``episodes`` (0 = run until stopped),
     ``max_steps`` (100), ``start_states`` (flat list, one state per episode in turn; empty = the
     simulator's start policy), ``stop_at_goal`` (true), ``reset_timeout`` (s, 5.0),
     ``wait_for_subscribers`` (start only once ``action`` has this many subscribers, e.g. the simulator
     and a recorder; 0 = at once), ``observation_timeout`` (s, 1.0) and ``observation_retries`` (3):
-    how long an action's observation may take before the action is sent again, and how often.
+    how long an action's observation may take before the action is sent again, and how often;
+    ``autostart`` (true: configure and activate at once, as a plain node would start).
+
+    Lifecycle: *configure* loads and checks the model, compiles the kernels and creates the topics and
+    the reset client (a bad model fails the transition with its reason in the log); *activate* starts
+    (or resumes) acting; *deactivate* pauses: no action is sent and no episode started, while the
+    episode, its belief and the counts are kept (an action decided while paused is sent on the next
+    activate, and a pending observation's timeout counts from then); *cleanup* stops the worker and
+    releases the model and the topics; *shutdown* does the same and ends the process.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -85,11 +94,105 @@ class RuntimeNode(Node):
                 'seconds to wait for the observation of an action before asking again', low=0.001)
         declare(self, 'observation_retries', 3,
                 'times an action is sent again before the episode ends as failed', low=0)
-        path = str(self.get_parameter('model').value)
-        if not path:
+        declare(self, 'autostart', True,
+                'configure and activate at start (false: wait for the lifecycle services, as a managed node)')
+        self.path = str(self.get_parameter('model').value)
+        if not self.path:
             raise PpsrError('parameter model (the model file) is required')
+        self.episodes = int(self.get_parameter('episodes').value)
+        self.max_steps = int(self.get_parameter('max_steps').value)
+        self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
+        self.reset_timeout = float(self.get_parameter('reset_timeout').value)
+        self.wait_for = int(self.get_parameter('wait_for_subscribers').value)
+        self.obs_timeout = float(self.get_parameter('observation_timeout').value)
+        self.obs_retries = int(self.get_parameter('observation_retries').value)
+        if not (np.isfinite(self.obs_timeout) and self.obs_timeout > 0) or self.obs_retries < 0:
+            raise PpsrError('observation_timeout must be a finite number > 0 and observation_retries >= 0')
+        if self.max_steps < 1 or self.episodes < 0:
+            raise PpsrError('max_steps must be >= 1 and episodes >= 0')
         try:
-            self.model = load_model(path)
+            self._start_values = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
+        except ParameterUninitializedException:
+            self._start_values = np.zeros(0)
+        if not np.isfinite(self._start_values).all():
+            raise PpsrError(f'parameter start_states must hold finite values, got {self._start_values.tolist()}')
+
+        self.model: Any = None  # set by configure, released by cleanup
+        self.filter: Any = None
+        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
+        self.diverged = 0
+        self.resent = 0           # actions published again because their observation did not come
+        self.timed_out = 0        # episodes ended as failed after the last retry
+        self.done_episodes = 0
+        self.actions_sent = 0
+        self.done = False
+        self.failure = ''         # why the last transition failed
+        self._active = False      # acting (lifecycle state active)
+        self._entities: list[Any] = []  # what configure created and cleanup destroys
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._reset_episode_state()
+        # (hand-off to the worker, filter + look-up, building and publishing the action) in seconds, for the stop report
+        self._timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=10000)
+        self.diagnostics = Diagnostics(self, self.report, warn=('rejected.', 'diverged', 'resent', 'filter_resets'),
+                                       error=('timed_out',))
+        self._autostart = bool(self.get_parameter('autostart').value)
+        if self._autostart:
+            try:
+                autostart(self)  # a failure ends the process with its one-line reason
+            except BaseException:  # (a SIGINT meanwhile too): release what configure made, then stop
+                self._release()
+                raise
+
+    def _reset_episode_state(self) -> None:
+        self._state = 'waiting'           # waiting -> resetting -> stepping -> ... -> done
+        self._settle_until: float | None = None
+        self._episode = 0
+        self._step = 0
+        self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
+        self._pending_msg: Action | None = None  # that action, to send again
+        self._pending_since = 0.0
+        self._retries_left = 0
+        self._held: tuple[int, int, int, float, np.ndarray, bool] | None = None  # decided while paused
+        self._reset_sent_ns = 0
+        self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
+        self._first_stamp: int | None = None  # its stamp, as the reset's answer says
+        # observations that came before the reset's answer, by stamp (one of them may be the first)
+        self._early: collections.OrderedDict[int, tuple[np.ndarray, bool]] = collections.OrderedDict()
+        self._last_action = 0  # the action whose observation the worker filters next
+        self._reset_answered = False
+        self._reset_at = 0.0
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load and check the model, compile the kernels, create the topics, the reset client and the worker."""
+        try:
+            self._load()
+        except PpsrError as exc:
+            self.failure = str(exc)
+            self.model = self.filter = None
+            if not self._autostart:  # else the process exits with this reason as its one line
+                self.get_logger().error(f'configure failed: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self._reset_episode_state()
+        self._work: queue.Queue[tuple[int, int, np.ndarray, bool, float] | None] = queue.Queue(maxsize=8)
+        self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
+        self._worker.start()
+        self._entities = [
+            self.create_subscription(import_type(self.record.obs_type), self.record.obs_topic,
+                                     self._on_observation, SENSOR),
+            self.create_timer(0.01, self._tick)]
+        self._action_pub = self.create_lifecycle_publisher(Action, 'action', RELIABLE)
+        self._belief_pub = self.create_lifecycle_publisher(Belief, 'belief', RELIABLE)
+        self._pose_pub = self.create_lifecycle_publisher(PoseWithCovarianceStamped, 'pose_estimate', RELIABLE)
+        self._reset = self.create_client(Reset, 'reset')
+        self.get_logger().info(f'model {self.path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
+                               f'id {self.model_id}) for the {self.world} world')
+        return super().on_configure(state)
+
+    def _load(self) -> None:
+        try:
+            self.model = load_model(self.path)
             self.policy = self.model.policy()
             self.policy.require_converged()
         except ModelError as exc:
@@ -98,6 +201,11 @@ class RuntimeNode(Node):
         self.record = get_world(self.world)
         self.obs_dim = int(self.model.meta['obs_dim'])
         self.model_id = self.model.model_id
+        state_dim = self.record.state_dim
+        if self._start_values.size % state_dim:
+            raise PpsrError(f'parameter start_states must hold {state_dim} values per episode for the '
+                            f'{self.world} world, got {self._start_values.tolist()}')
+        self.starts = self._start_values.reshape(-1, state_dim)
         # compile the tracker's and the look-up's kernels (or load them from numba's cache) now, not on the
         # first observation
         try:
@@ -109,75 +217,65 @@ class RuntimeNode(Node):
         self.policy.act(warm.states())
         self.tracker = self.model.make_tracker()
         self.filter = self.tracker.filter
-        self.episodes = int(self.get_parameter('episodes').value)
-        self.max_steps = int(self.get_parameter('max_steps').value)
-        self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
-        self.reset_timeout = float(self.get_parameter('reset_timeout').value)
-        self.wait_for = int(self.get_parameter('wait_for_subscribers').value)
-        self.obs_timeout = float(self.get_parameter('observation_timeout').value)
-        self.obs_retries = int(self.get_parameter('observation_retries').value)
-        if not (np.isfinite(self.obs_timeout) and self.obs_timeout > 0) or self.obs_retries < 0:
-            raise PpsrError('observation_timeout must be a finite number > 0 and observation_retries >= 0')
-        self._settle_until: float | None = None
-        try:
-            starts = np.asarray(self.get_parameter('start_states').value, dtype=np.float64)
-        except ParameterUninitializedException:
-            starts = np.zeros(0)
-        state_dim = self.record.state_dim
-        if starts.size == 0:
-            self.starts = np.zeros((0, state_dim))
-        elif starts.size % state_dim or not np.isfinite(starts).all():
-            raise PpsrError(f'parameter start_states must hold {state_dim} finite values per episode, '
-                            f'got {starts.tolist()}')
-        else:
-            self.starts = starts.reshape(-1, state_dim)
-        if self.max_steps < 1 or self.episodes < 0:
-            raise PpsrError('max_steps must be >= 1 and episodes >= 0')
         self.goal_in_view = self.record.goal_in_view if self.stop_at_goal else None
-        self.create_subscription(import_type(self.record.obs_type), self.record.obs_topic, self._on_observation,
-                                 SENSOR)
-        self._action_pub = self.create_publisher(Action, 'action', RELIABLE)
-        self._belief_pub = self.create_publisher(Belief, 'belief', RELIABLE)
-        self._reset = self.create_client(Reset, 'reset')
+        self.decoder = self.model.pose_decoder()  # None: the model has none for its state kind (pose_estimate silent)
+        self._obs_frame = ''
 
-        self.rejected = dict.fromkeys(REJECT_KINDS, 0)
-        self.diverged = 0
-        self.resent = 0           # actions published again because their observation did not come
-        self.timed_out = 0        # episodes ended as failed after the last retry
-        self.done_episodes = 0
-        self.actions_sent = 0
-        self.done = False
-        self._lock = threading.Lock()
-        self._state = 'waiting'           # waiting -> resetting -> stepping -> ... -> done
-        self._episode = 0
-        self._step = 0
-        self._pending_stamp: int | None = None  # stamp of the action whose observation is awaited
-        self._pending_msg: Action | None = None  # that action, to send again
-        self._pending_since = 0.0
-        self._retries_left = 0
-        self._reset_sent_ns = 0
-        self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
-        self._first_stamp: int | None = None  # its stamp, as the reset's answer says
-        # observations that came before the reset's answer, by stamp (one of them may be the first)
-        self._early: collections.OrderedDict[int, tuple[np.ndarray, bool]] = collections.OrderedDict()
-        self._last_action = 0  # the action whose observation the worker filters next
-        self._reset_answered = False
-        self._reset_at = 0.0
-        # (episode, step, observation, at goal, when queued)
-        self._work: queue.Queue[tuple[int, int, np.ndarray, bool, float] | None] = queue.Queue(maxsize=8)
-        # (hand-off to the worker, filter + look-up, building and publishing the action) in seconds, for the stop report
-        self._timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=10000)
-        self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
-        self._worker.start()
-        self.create_timer(0.01, self._tick)
-        self.diagnostics = Diagnostics(self, self.report, warn=('rejected.', 'diverged', 'resent', 'filter_resets'),
-                                       error=('timed_out',))
-        self.get_logger().info(f'model {path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
-                               f'id {self.model_id}) for the {self.world} world')
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start or resume acting: an action decided while paused is sent now."""
+        result = super().on_activate(state)  # enables the lifecycle publishers
+        with self._lock:
+            self._active = True
+            now = time.monotonic()
+            self._pending_since = now  # a pending observation's timeout counts from now
+            self._reset_at = now
+            if self._held is not None:
+                held, self._held = self._held, None
+                self._emit(*held)
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Pause: no action and no reset from now on; the episode and its belief are kept."""
+        with self._lock:
+            self._active = False
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the worker, release the model and destroy the topics."""
+        self._release()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release what configure made (if it did), and end the process."""
+        with self._lock:
+            self._active = False
+        self._release()
+        self.done = True
+        return super().on_shutdown(state)
+
+    def _release(self) -> None:
+        self.stop()
+        with self._lock:
+            for entity in self._entities:
+                if hasattr(entity, 'cancel'):
+                    entity.cancel()
+                    self.destroy_timer(entity)
+                else:
+                    self.destroy_subscription(entity)
+            self._entities = []
+            if self.model is not None:
+                self.destroy_lifecycle_publisher(self._action_pub)
+                self.destroy_lifecycle_publisher(self._belief_pub)
+                self.destroy_lifecycle_publisher(self._pose_pub)
+                self.destroy_client(self._reset)
+            self.model = self.filter = self.policy = self.tracker = None
+            self._reset_episode_state()
 
     # -- episodes --------------------------------------------------------------------------------
     def _tick(self) -> None:
         with self._lock:
+            if not self._active:  # paused (inactive): no reset, no resend, no timeout
+                return
             if self._state == 'waiting' and self._reset.service_is_ready() and self._subscribed():
                 self._start_episode()
             elif self._state == 'resetting' and time.monotonic() - self._reset_at > self.reset_timeout:
@@ -283,6 +381,7 @@ class RuntimeNode(Node):
             obs = self.record.observation(msg)  # the world record's checks, as when training from a bag
         except BadObservation as exc:
             return self._reject(exc.kind, str(exc))
+        self._obs_frame = msg.header.frame_id  # the frame the estimated pose is given in: the simulator's
         # the goal test on the image as it came, on this thread: cheap, and exact
         self._accept(stamp_ns(msg.header.stamp), obs, self.goal_in_view is not None and self.goal_in_view(obs))
         return None
@@ -356,29 +455,45 @@ class RuntimeNode(Node):
                 return
             action, value = self.policy.act(state)
             decided = time.perf_counter()
-            index = int(action[0])
-            self._last_action = index
-            now = self.get_clock().now()
-            self._step = step + 1
-            self._pending_stamp = now.nanoseconds
-            msg = Action(episode=episode, step=step + 1, index=index)
-            msg.header.stamp = now.to_msg()
-            msg.header.frame_id = 'belief_runtime'
-            self._pending_msg, self._pending_since, self._retries_left = msg, time.monotonic(), self.obs_retries
-            self._action_pub.publish(msg)  # the action first: it is what the robot waits for
-            self._timing.append((started - queued, decided - started, time.perf_counter() - decided))
-            self.actions_sent += 1
-            belief = Belief(episode=episode, step=step, state=[float(v) for v in state[0]], action=index,
-                            value=float(value[0]) if ok else float('nan'), model_id=self.model_id)
-            belief.header.stamp = msg.header.stamp
-            self._belief_pub.publish(belief)
+            self._timing.append((started - queued, decided - started, 0.0))
+            if self._active:
+                self._emit(episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0], True)
+            else:  # paused: sent on the next activate
+                self._held = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0], False)
+
+    def _emit(self, episode: int, step: int, index: int, value: float, state: np.ndarray, timed: bool) -> None:
+        """Publish the action for ``step + 1`` (then its belief) and wait for its observation; holds the lock."""
+        started = time.perf_counter()
+        self._last_action = index
+        now = self.get_clock().now()
+        self._step = step + 1
+        self._pending_stamp = now.nanoseconds
+        msg = Action(episode=episode, step=step + 1, index=index)
+        msg.header.stamp = now.to_msg()
+        msg.header.frame_id = 'belief_runtime'
+        self._pending_msg, self._pending_since, self._retries_left = msg, time.monotonic(), self.obs_retries
+        self._action_pub.publish(msg)  # the action first: it is what the robot waits for
+        if timed and self._timing:
+            hand_off, look_up, _ = self._timing[-1]
+            self._timing[-1] = (hand_off, look_up, time.perf_counter() - started)
+        self.actions_sent += 1
+        belief = Belief(episode=episode, step=step, state=[float(v) for v in state], action=index,
+                        value=value, model_id=self.model_id)
+        belief.header.stamp = msg.header.stamp
+        self._belief_pub.publish(belief)
+        if self.decoder is not None and self._pose_pub.get_subscription_count():  # decoded only for a listener
+            mean, var = self.decoder.decode(state)
+            self._pose_pub.publish(pose_message(self.record.pose_axes, mean[0], msg.header.stamp, self._obs_frame,
+                                                var[0]))
 
     def report(self) -> dict[str, Any]:
         """Counts for the log when the node stops, and for ``/diagnostics`` while it runs."""
-        out: dict[str, Any] = {'episodes': self.done_episodes, 'actions': self.actions_sent,
-                               'rejected': dict(self.rejected), 'diverged': self.diverged,
-                               'resent': self.resent, 'timed_out': self.timed_out,
-                               'filter_resets': self.filter.resets}
+        out: dict[str, Any] = {'lifecycle': lifecycle_label(self), 'episodes': self.done_episodes,
+                               'actions': self.actions_sent, 'rejected': dict(self.rejected),
+                               'diverged': self.diverged, 'resent': self.resent, 'timed_out': self.timed_out}
+        filt = self.filter
+        if filt is not None:
+            out['filter_resets'] = filt.resets
         timing = list(self._timing)  # one copy under the GIL: the worker thread appends (also read at 1 Hz)
         if timing:
             t = np.asarray(timing) * 1e6
@@ -388,9 +503,11 @@ class RuntimeNode(Node):
         return out
 
     def stop(self) -> None:
-        """Stop the worker thread."""
-        self._work.put(None)
-        self._worker.join(timeout=2.0)
+        """Stop the worker thread (if configure started one)."""
+        worker, self._worker = self._worker, None
+        if worker is not None:
+            self._work.put(None)
+            worker.join(timeout=2.0)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -13,7 +13,8 @@ from typing import Any
 
 from ppsr_ros.learning import PriorPSR, SpectralPSR
 from ppsr_ros.model import PsrModel
-from ppsr_ros.partitions import TraceSource
+from ppsr_ros.partitions import TraceSource, sample_traces
+from ppsr_ros.pose import DECODER_TRACES, decoder_pairs
 from ppsr_ros.protocols import BestSettings, plan_best, plan_paper
 from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import get_world
@@ -83,4 +84,7 @@ def plan_model(model: PsrModel, traces: Traces | TraceSource, *, protocol: str, 
     else:
         raise ValueError(f"unknown protocol {protocol!r}; expected 'paper' or 'best'")
     model.attach_policy(experience, policy, **info)
+    # the pose decoder (what the state says about the pose, for looking at): training traces tracked with the
+    # policy's state kind; seed + 2 keeps its draw apart from the paper protocol's points (seed + 1)
+    model.attach_pose_decoder(*decoder_pairs(model.make_tracker(), sample_traces(traces, DECODER_TRACES, seed + 2)))
     return model

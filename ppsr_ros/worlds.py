@@ -84,6 +84,8 @@ class World:
     colour: Callable[[Any, int], dict[str, Any]] | None = None  # (traces, step) -> scatter colours of a figure
     probe_action: tuple[int, str] = (0, '')          # an action whose effect on the belief a figure draws
     heading_index: int | None = None                 # the state's angle on the circle (a heading), if any
+    pose_axes: tuple[str, ...] = ()                  # what each state value is as a planar pose (x, y, yaw):
+    #   the simulators' ``pose`` and the runtime's ``pose_estimate`` (geometry_msgs) put them there
 
     def observation(self, msg: Any) -> FloatArray:
         """The observation of one message (rosbags or rclpy: the same fields), checked.
@@ -258,9 +260,9 @@ register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _ro
                obs_topic='camera/image_raw', obs_type='sensor_msgs/msg/Image',
                obs_dim=3 * room_world.IMAGE_SIZE ** 2, decode=_decode_image, node_module='sim_nodes.room_node',
                labels=_room_labels, goal_in_view=_room_goal_in_view, max_steps=100, colour=_room_colour,
-               probe_action=(2, 'turn +15 deg'), heading_index=2))
+               probe_action=(2, 'turn +15 deg'), heading_index=2, pose_axes=('x', 'y', 'yaw')))
 register(World('pen', _pen_env, 1.0, 'pen', pen_world.N_ACTIONS, 1, None, _pen_rewards, _pen_optimal,
                defaults={'n_basis': 342, 'n_obs_centres': 12}, obs_topic='tactile/pressures',
                obs_type='ppsr_msgs/msg/TactilePressures', obs_dim=pen_world.FINGERS * pen_world.TAXELS,
                decode=_decode_pressures, node_module='sim_nodes.pen_node', labels=_pen_labels, max_steps=30,
-               colour=_pen_colour, probe_action=(1, 'push +5 deg')))
+               colour=_pen_colour, probe_action=(1, 'push +5 deg'), pose_axes=('yaw',)))

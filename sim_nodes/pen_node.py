@@ -17,6 +17,7 @@ __all__ = ['PenSimNode', 'main']
 class PenSimNode(SimNode):
     """The pen simulator, with the parameters of :class:`SimNode` (``start_state`` = [angle])."""
 
+    world = 'pen'
     obs_type = TactilePressures
     obs_topic = 'tactile/pressures'
     default_noise = 0.02

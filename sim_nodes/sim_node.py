@@ -13,14 +13,18 @@ from abc import abstractmethod
 from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
 from ppsr_msgs.msg import Action, GroundTruth
 from ppsr_msgs.srv import Reset
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
 
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import PpsrError
-from ppsr_ros.node_util import declare
+from ppsr_ros.node_util import declare, pose_message
 from ppsr_ros.qos import RELIABLE, SENSOR
+from ppsr_ros.worlds import get_world
 
 __all__ = ['SimNode']
 
@@ -38,7 +42,8 @@ class SimNode(Node):
     (``'random'`` | ``'fixed'``), ``start_state`` (float[], used by ``'fixed'``), ``frame_id``.
     """
 
-    #: observation message type and relative topic, set by subclasses
+    #: the world record's name, observation message type and relative topic, set by subclasses
+    world: str
     obs_type: Any
     obs_topic: str
     default_noise: float
@@ -63,12 +68,20 @@ class SimNode(Node):
         self._frame_id = str(self.get_parameter('frame_id').value)
         self.env = self.make_env(seed=self._seed, noise=noise)
         self.counters = {'applied': 0, 'duplicate': 0, 'republished': 0, 'rejected': 0, 'resets': 0}
-        self._last: tuple[Any, GroundTruth] | None = None  # the latest observation and label, as published
+        self._last: tuple[Any, GroundTruth, PoseStamped] | None = None  # the latest observation, label, pose
         self.episode = 0
         self.step = 0
 
         self._obs_pub = self.create_publisher(self.obs_type, self.obs_topic, SENSOR)
         self._gt_pub = self.create_publisher(GroundTruth, 'ground_truth', RELIABLE)
+        self._pose_pub = self.create_publisher(PoseStamped, 'pose', RELIABLE)  # the true pose, for rviz/Foxglove
+        self._pose_axes = get_world(self.world).pose_axes
+        markers = self.markers()
+        if markers.markers:  # the world drawn once, latched: a late subscriber (rviz) still gets it
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self._marker_pub = self.create_publisher(MarkerArray, 'markers', latched)
+            self._marker_pub.publish(markers)
         self.create_subscription(Action, 'action', self._on_action, RELIABLE)
         self.create_service(Reset, 'reset', self._on_reset)
         self.diagnostics = Diagnostics(self, lambda: {**self.counters, 'episode': self.episode, 'step': self.step},
@@ -88,6 +101,10 @@ class SimNode(Node):
     def observation_message(self, header_stamp: Any) -> Any:
         """The current observation as a message (header filled in by the subclass)."""
 
+    def markers(self) -> MarkerArray:
+        """The world as ``visualization_msgs/MarkerArray`` (published once, latched); none by default."""
+        return MarkerArray()
+
     # -- behaviour ------------------------------------------------------------------------------
     def _start(self, state: np.ndarray | None) -> None:
         self.env.reset(None if state is None else state[None, :])
@@ -104,7 +121,9 @@ class SimNode(Node):
         gt.state = [float(v) for v in self.env.poses[0]]
         gt.collided = bool(self.env.collided[0])
         self._gt_pub.publish(gt)
-        self._last = (obs, gt)
+        pose = pose_message(self._pose_axes, self.env.poses[0], stamp, self._frame_id)
+        self._pose_pub.publish(pose)
+        self._last = (obs, gt, pose)
 
     def _reject(self, why: str) -> None:
         self.counters['rejected'] += 1
@@ -119,6 +138,7 @@ class SimNode(Node):
                 self.counters['republished'] += 1  # the agent asks again for an observation it lost
                 self._obs_pub.publish(self._last[0])
                 self._gt_pub.publish(self._last[1])
+                self._pose_pub.publish(self._last[2])
             return
         if msg.episode != self.episode:
             self._reject(f'episode {msg.episode}, current episode is {self.episode}')

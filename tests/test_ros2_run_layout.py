@@ -64,6 +64,8 @@ def test_marker_and_manifest_installed(workspace: Path) -> None:
     # a parameter file per node, where `ros2 run ... --params-file $(ros2 pkg prefix ppsr_ros)/share/...` finds it
     installed = sorted(p.name for p in (workspace / 'ppsr_ros' / 'share' / 'ppsr_ros' / 'config').glob('*.yaml'))
     assert installed == sorted(p.name for p in (REPO / 'config').glob('*.yaml')) == sorted(f'{n}.yaml' for n in NODES)
+    viz = sorted(p.name for p in (workspace / 'ppsr_ros' / 'share' / 'ppsr_ros' / 'config' / 'viz').iterdir())
+    assert viz == ['room.foxglove.json', 'room.rviz']
 
 
 def test_installed_code_is_imported(workspace: Path) -> None:
