@@ -143,18 +143,21 @@ def bare_writer_rate(n: int) -> float:
             return n / (time.perf_counter() - t0)
 
 
-def run_once(rate: float, seconds: float, workdir: Path, *, bare: bool = False) -> dict[str, float]:
-    """Offer ``rate`` msg/s for ``seconds`` to the recorder (or to the bare writer over DDS)."""
+def run_once(rate: float, seconds: float, workdir: Path, *, bare: bool = False, writer: str = 'fast'
+             ) -> dict[str, float]:
+    """Offer ``rate`` msg/s for ``seconds`` to the recorder writing with ``writer`` (or to the bare writer
+    over DDS)."""
     from ppsr_ros.bagio import bag_info
 
-    name = f'{"bare" if bare else "recorder"}_{int(rate)}'
+    name = f'{"bare" if bare else "recorder_" + writer}_{int(rate)}'
     bag = workdir / name
     log_path = workdir / f'{name}.log'
     cmd = ([sys.executable, __file__, '--bare-recorder', str(bag) + '.mcap'] if bare else
            [sys.executable, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={NS}',
             '-p', f'output:={bag}', '-p', "topics:=['camera/image_raw']"])
     with log_path.open('w') as log:
-        rec = subprocess.Popen(cmd, stdout=log, stderr=subprocess.DEVNULL)
+        rec = subprocess.Popen(cmd, stdout=log, stderr=subprocess.DEVNULL,
+                               env={**os.environ, 'PPSR_MCAP_WRITER': writer})
         try:
             out = subprocess.run([sys.executable, __file__, '--publisher', str(rate), str(seconds)],
                                  capture_output=True, text=True, timeout=120)
@@ -201,17 +204,23 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=float, nargs='+', default=[10000, 20000, 30000, 40000, 50000, 60000])
     parser.add_argument('--seconds', type=float, default=3.0)
+    parser.add_argument('--writers', nargs='+', default=['fast'], choices=['fast', 'library'],
+                        help="the recorder's MCAP writer: this package's (fast) and/or mcap.writer.Writer (library); "
+                             'the first is the reported recorder, the others rows of their own')
     args = parser.parse_args()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
     with tempfile.TemporaryDirectory() as d:
         # the two subjects alternate at each load, so that drifts of the machine hit both alike
-        runs, bare = [], []
+        by_writer: dict[str, list] = {w: [] for w in args.writers}
+        bare = []
         for r in args.rates:
-            runs.append(run_once(r, args.seconds, Path(d)))
+            for w in args.writers:
+                by_writer[w].append(run_once(r, args.seconds, Path(d), writer=w))
             bare.append(run_once(r, args.seconds, Path(d), bare=True))
+    runs = by_writer[args.writers[0]]
     writer_alone = statistics.median(bare_writer_rate(int(max(args.rates) * args.seconds)) for _ in range(3))
-    for who, rs in (('recorder', runs), ('bare writer over DDS', bare)):
+    for who, rs in (*((f'recorder ({w})', rs) for w, rs in by_writer.items()), ('bare writer over DDS', bare)):
         for r in rs:
             print(f"{who:>22}: target {r['target']:6.0f} msg/s (offered {r['offered']:6.0f}): published "
                   f"{r['published']}, recorded {r['recorded']}, lost {r['lost']}, rate {r['rate']:.0f} msg/s")
@@ -235,6 +244,17 @@ def main() -> None:
          'ratio_to_floor': best / writer_alone,
          'target': '>= 0.8 x bare writer, read literally: out of reach over DDS on this machine'},
     ]
+    for w in args.writers[1:]:  # the same recorder with another MCAP writer, offered the same loads in turn
+        other = sustained(by_writer[w])
+        rows.append({'figure': f'recorder sustained rate with the {w} MCAP writer, against the bare writer over DDS',
+                     'unit': 'msg/s', 'median': other, 'spread': [r['rate'] for r in by_writer[w]],
+                     'command': f'python benchmarks/recorder_throughput.py --writers {" ".join(args.writers)}',
+                     'stages_us': {'recorder callback per message (take + write + count)':
+                                   by_writer[w][-1]['per_message_us_in_callbacks']},
+                     'runs': by_writer[w], 'floor': floor, 'floor_what': rows[0]['floor_what'],
+                     'ratio_to_floor': other / floor if floor else 0.0,
+                     'target': '>= 0.8 x bare writer over DDS (issue: library writer before/after)'})
+        print(f'sustained with the {w} writer: {other:.0f} msg/s ({other / floor if floor else 0:.2f} x bare)')
     print(f'sustained: recorder {best:.0f} msg/s, bare writer over DDS {floor:.0f} msg/s, '
           f'bare writer alone {writer_alone:.0f} msg/s')
     write('recorder_throughput', rows)

@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader
 
 from ppsr_ros.errors import BagError, one_line
 from ppsr_ros.interfaces import typestore
-from ppsr_ros.mcap_writer import McapWriter
+from ppsr_ros.mcap_writer import WRITERS, LibraryWriter, McapWriter, make_writer
 
 __all__ = [
     'BagInfo',
@@ -101,6 +101,9 @@ class BagWriter:
         custom: the bag's ``custom_data`` (e.g. world, layout, seed of the recording): written into
             ``metadata.yaml`` on close and, as an MCAP metadata record ``ppsr_ros.custom_data``, at the
             start of every file, so that :func:`recover_bag` can rebuild it after a crash.
+        writer: ``'fast'`` (:class:`ppsr_ros.mcap_writer.McapWriter`) or ``'library'``
+            (``mcap.writer.Writer``); default: the environment's ``PPSR_MCAP_WRITER``, else ``'fast'``
+            (README: Bags, for what each costs).
 
     Raises:
         BagError: when the path exists or cannot be created.
@@ -108,8 +111,13 @@ class BagWriter:
 
     def __init__(self, path: str | os.PathLike[str], *, max_file_bytes: int = 0,
                  max_file_seconds: float = 0.0, chunk_bytes: int = 1 << 20,
-                 compression: str = 'zstd', file_stem: str = '', custom: dict[str, str] | None = None) -> None:
+                 compression: str = 'zstd', file_stem: str = '', custom: dict[str, str] | None = None,
+                 writer: str = '') -> None:
         self.path = Path(path)
+        self._writer_kind = writer or os.environ.get('PPSR_MCAP_WRITER', '') or 'fast'
+        if self._writer_kind not in WRITERS:
+            raise BagError(f'unknown MCAP writer {self._writer_kind!r} (PPSR_MCAP_WRITER); expected one of '
+                           f'{", ".join(WRITERS)}')
         self.custom = {str(k): str(v) for k, v in (custom or {}).items()}
         self._stem = file_stem or self.path.name
         if self.path.exists():
@@ -129,7 +137,7 @@ class BagWriter:
         self._channel_ids: dict[str, int] = {}
         self._files: list[dict[str, Any]] = []
         self._stream: Any = None
-        self._writer: McapWriter | None = None
+        self._writer: McapWriter | LibraryWriter | None = None
         self._file_start_ns: int | None = None
         self.closed = False
         self._open_file()
@@ -193,7 +201,8 @@ class BagWriter:
     def _open_file(self) -> None:
         name = f'{self._stem}_{len(self._files)}.mcap'
         self._stream = open(self.path / name, 'wb')  # noqa: SIM115 (closed in _close_file)
-        self._writer = McapWriter(self._stream, chunk_bytes=self._chunk_bytes, compression=self._compression)
+        self._writer = make_writer(self._stream, chunk_bytes=self._chunk_bytes, compression=self._compression,
+                                   kind=self._writer_kind)
         self._writer.start(profile='ros2', library='ppsr_ros')
         if self.custom:
             self._writer.add_metadata(CUSTOM_RECORD, self.custom)

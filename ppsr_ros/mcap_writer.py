@@ -34,7 +34,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
-__all__ = ['COMPRESSIONS', 'McapWriter']
+__all__ = ['COMPRESSIONS', 'WRITERS', 'LibraryWriter', 'McapWriter', 'make_writer']
 
 MAGIC = b'\x89MCAP0\r\n'
 
@@ -237,3 +237,56 @@ def _records(records: list) -> bytes:
     for record in records:
         record.write(builder)
     return builder.end()
+
+
+class LibraryWriter:
+    """``mcap.writer.Writer`` behind :class:`McapWriter`'s interface (the count and times it keeps itself).
+
+    What the bags are written with when ``PPSR_MCAP_WRITER=library`` (``ppsr_ros.bagio.BagWriter``);
+    ``benchmarks/recorder_throughput.py --writers fast library`` measures the recorder with each.
+    """
+
+    def __init__(self, stream: IO[bytes], *, chunk_bytes: int = 1 << 20, compression: str = 'zstd') -> None:
+        from mcap.writer import CompressionType, Writer
+
+        kinds = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, '': CompressionType.NONE}
+        self._writer = Writer(stream, chunk_size=chunk_bytes, compression=kinds[compression])
+        self._count = 0
+        self._start_ns = self._end_ns = 0
+        self.start = self._writer.start
+        self.add_metadata = self._writer.add_metadata
+        self.register_schema = self._writer.register_schema
+        self.register_channel = self._writer.register_channel
+        self.flush = self._writer.flush
+        self.finish = self._writer.finish
+
+    @property
+    def message_count(self) -> int:
+        return self._count
+
+    @property
+    def message_times(self) -> tuple[int, int]:
+        return self._start_ns, self._end_ns
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if not self._count or log_time < self._start_ns:
+            self._start_ns = log_time
+        self._end_ns = max(self._end_ns, log_time)
+        self._count += 1
+        self._writer.add_message(channel_id, log_time, data, publish_time, sequence)
+
+
+#: the writers a bag can be written with: this module's (the default) or the mcap library's
+WRITERS = {'fast': McapWriter, 'library': LibraryWriter}
+
+
+def make_writer(stream: IO[bytes], *, chunk_bytes: int, compression: str, kind: str = 'fast'
+                ) -> McapWriter | LibraryWriter:
+    """The writer ``kind`` names (:data:`WRITERS`).
+
+    Raises:
+        ValueError: on an unknown kind.
+    """
+    if kind not in WRITERS:
+        raise ValueError(f'unknown MCAP writer {kind!r}; expected one of {", ".join(WRITERS)}')
+    return WRITERS[kind](stream, chunk_bytes=chunk_bytes, compression=compression)

@@ -231,3 +231,32 @@ def test_fast_mcap_writer_writes_the_bytes_the_mcap_library_writes(compression: 
     ours = fill(McapWriter(stream, chunk_bytes=1 << 12, compression=compression))
     assert len(reference) > 100_000
     assert ours == reference
+
+
+def test_a_bag_written_by_the_library_writer_is_the_same_bag(tmp_path: Path) -> None:
+    """``BagWriter(writer='library')`` (``mcap.writer.Writer`` behind it) and the default fast writer: the same
+    calls give the same files byte for byte and the same ``metadata.yaml`` counts and times."""
+    import yaml
+
+    def write(kind: str) -> Path:
+        out = tmp_path / kind
+        with BagWriter(out, chunk_bytes=1 << 12, max_file_bytes=30_000, custom={'world': 'room'}, file_stem='bag',
+                       writer=kind) as w:
+            w.add_topic('/a', 'std_msgs/msg/String')
+            for i in range(2000):
+                if i == 700:
+                    w.flush()
+                w.write('/a', 10_000 + 3 * i - i % 4, bytes([0, 1, 0, 0, 4, 0, 0, 0]) + b'abc\x00', 7 + i)
+        return out
+
+    fast, library = write('fast'), write('library')
+    assert bag_info(fast).files == bag_info(library).files and len(bag_info(fast).files) > 1
+    for name in bag_info(fast).files:
+        assert (fast / name).read_bytes() == (library / name).read_bytes(), name
+    meta = [yaml.safe_load((p / 'metadata.yaml').read_text())['rosbag2_bagfile_information'] for p in (fast, library)]
+    for m in meta:
+        m.pop('relative_file_paths', None)
+    assert [(f['duration'], f['starting_time'], f['message_count']) for f in meta[0]['files']] == \
+        [(f['duration'], f['starting_time'], f['message_count']) for f in meta[1]['files']]
+    with pytest.raises(BagError, match='unknown MCAP writer'):
+        BagWriter(tmp_path / 'x', writer='other')
