@@ -11,7 +11,8 @@ runs=${1:-5}
 busy=${2:-2}
 pids=()
 cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null; done; }
-trap cleanup EXIT INT TERM
+trap cleanup EXIT
+trap 'exit 130' INT TERM  # stop here (the EXIT trap stops the busy loops), not at the next run
 for _ in $(seq "$busy"); do
   python3 -c 'while True: pass' &
   pids+=($!)
