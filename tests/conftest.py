@@ -157,6 +157,29 @@ def await_labels(executor: object, node: object, ns: str, labels: list, timeout:
     raise AssertionError(f'no label on {ns}/ground_truth within {timeout} s')
 
 
+def run_episodes(executor: object, processes: Processes, runtime_args: list[str], actions: list, n: int,
+                 timeout: float = 90.0) -> subprocess.Popen[bytes]:
+    """Run ``belief_runtime`` (``episodes:=0``, until stopped) until ``actions`` (a probe's list) holds an
+    action of an episode after ``n`` of them, then stop it; returns the stopped process.
+
+    Waiting for the next episode, not for the runtime to exit, is what makes the first ``n`` complete: a
+    reliable writer delivers in order, so once one action of episode ``n + 1`` is in, every earlier one
+    is; an exiting runtime can take its last unacknowledged actions with it (under load that lost a
+    test a whole episode). ``start_states`` cycle, so episode ``n + 1`` starts like the first.
+    """
+    args: list[str] = []
+    for a in runtime_args:  # drop any '-p episodes:=N': this one runs until stopped
+        if a.startswith('episodes:=') and args and args[-1] == '-p':
+            args.pop()
+        else:
+            args.append(a)
+    proc = processes.start('belief_runtime', *args, '-p', 'episodes:=0')
+    ok = spin_until(executor, lambda: len({a.episode for a in actions}) > n or proc.poll() is not None, timeout)
+    assert ok and proc.poll() is None, processes.log(proc)
+    assert processes.stop(proc) == 0, processes.log(proc)
+    return proc
+
+
 @pytest.fixture(scope='session')
 def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small P-PSR model, learned from the paper-layout sample bag by the one training pipeline, its policy

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import await_labels, listen, spin_until
+from conftest import await_labels, listen, run_episodes, spin_until
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -65,12 +65,9 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
     await_labels(executor, probe, ns, got['gt'])
-    runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 2))
-    assert spin_until(executor, lambda: runtime.poll() is not None, timeout=90.0), processes.log(runtime)
-    assert runtime.returncode == 0, processes.log(runtime)
-    spin_until(executor, lambda: False, timeout=0.5)
+    runtime = run_episodes(executor, processes, _runtime_args(ns, model_path, starts, 2), got['action'], len(starts))
     processes.stop(sim)
-    episodes = sorted({a.episode for a in got['action']})
+    episodes = sorted({a.episode for a in got['action']})[:len(starts)]
     assert len(episodes) == len(starts)
     world = RoomWorld()
     for i, e in enumerate(episodes):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, await_labels, listen, spin_until
+from conftest import REPO, await_labels, listen, run_episodes
 
 from ppsr_ros.evaluation import evaluate_agent
 from ppsr_ros.model import load_model
@@ -62,15 +62,12 @@ def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor
     flat = ', '.join(repr(float(v)) for v in starts.ravel())
     sim = processes.start('pen_sim', '--ros-args', '-r', f'__ns:={ns}', '-p', 'noise:=0.0')
     await_labels(executor, probe, ns, truth)
-    runtime = processes.start('belief_runtime', '--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',
-                              '-p', f'episodes:={len(starts)}', '-p', f'max_steps:={MAX_STEPS}',
-                              '-p', f'start_states:=[{flat}]', '-p', 'wait_for_subscribers:=2')
-    assert spin_until(executor, lambda: runtime.poll() is not None, timeout=90.0), processes.log(runtime)
-    assert runtime.returncode == 0, processes.log(runtime)
-    spin_until(executor, lambda: False, timeout=0.5)
+    run_episodes(executor, processes, ['--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',
+                                       '-p', f'max_steps:={MAX_STEPS}', '-p', f'start_states:=[{flat}]',
+                                       '-p', 'wait_for_subscribers:=2'], actions, len(starts))
     processes.stop(sim)
 
-    episodes = sorted({a.episode for a in actions})
+    episodes = sorted({a.episode for a in actions})[:len(starts)]
     assert len(episodes) == len(starts)
     for i, e in enumerate(episodes):
         mine = [a for a in actions if a.episode == e]
