@@ -158,14 +158,15 @@ def await_labels(executor: object, node: object, ns: str, labels: list, timeout:
 
 
 def run_episodes(executor: object, processes: Processes, runtime_args: list[str], actions: list, n: int,
-                 timeout: float = 90.0) -> subprocess.Popen[bytes]:
+                 labels: list, timeout: float = 90.0) -> subprocess.Popen[bytes]:
     """Run ``belief_runtime`` (``episodes:=0``, until stopped) until ``actions`` (a probe's list) holds an
-    action of an episode after ``n`` of them, then stop it; returns the stopped process.
+    action of an episode after ``n`` of them and ``labels`` (the probe's ground truth) that episode's first
+    label, then stop it; returns the stopped process.
 
     Waiting for the next episode, not for the runtime to exit, is what makes the first ``n`` complete: a
-    reliable writer delivers in order, so once one action of episode ``n + 1`` is in, every earlier one
-    is; an exiting runtime can take its last unacknowledged actions with it (under load that lost a
-    test a whole episode). ``start_states`` cycle, so episode ``n + 1`` starts like the first.
+    reliable writer delivers in order, so once one action (label) of episode ``n + 1`` is in, every
+    earlier one is; an exiting runtime can take its last unacknowledged actions with it (under load that
+    lost a test a whole episode). ``start_states`` cycle, so episode ``n + 1`` starts like the first.
     """
     args: list[str] = []
     for a in runtime_args:  # drop any '-p episodes:=N': this one runs until stopped
@@ -174,7 +175,11 @@ def run_episodes(executor: object, processes: Processes, runtime_args: list[str]
         else:
             args.append(a)
     proc = processes.start('belief_runtime', *args, '-p', 'episodes:=0')
-    ok = spin_until(executor, lambda: len({a.episode for a in actions}) > n or proc.poll() is not None, timeout)
+    def complete() -> bool:
+        episodes = sorted({a.episode for a in actions})
+        return len(episodes) > n and any(g.episode >= episodes[n] for g in labels)
+
+    ok = spin_until(executor, lambda: complete() or proc.poll() is not None, timeout)
     assert ok and proc.poll() is None, processes.log(proc)
     assert processes.stop(proc) == 0, processes.log(proc)
     return proc

@@ -65,7 +65,8 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
     await_labels(executor, probe, ns, got['gt'])
-    runtime = run_episodes(executor, processes, _runtime_args(ns, model_path, starts, 2), got['action'], len(starts))
+    runtime = run_episodes(executor, processes, _runtime_args(ns, model_path, starts, 2), got['action'], len(starts),
+                           got['gt'])
     processes.stop(sim)
     episodes = sorted({a.episode for a in got['action']})[:len(starts)]
     assert len(episodes) == len(starts)

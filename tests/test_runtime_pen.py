@@ -64,7 +64,7 @@ def test_live_pen_actions_equal_the_offline_evaluation(pen_model: Path, executor
     await_labels(executor, probe, ns, truth)
     run_episodes(executor, processes, ['--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={pen_model}',
                                        '-p', f'max_steps:={MAX_STEPS}', '-p', f'start_states:=[{flat}]',
-                                       '-p', 'wait_for_subscribers:=2'], actions, len(starts))
+                                       '-p', 'wait_for_subscribers:=2'], actions, len(starts), truth)
     processes.stop(sim)
 
     episodes = sorted({a.episode for a in actions})[:len(starts)]
