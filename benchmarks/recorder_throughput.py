@@ -204,9 +204,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=float, nargs='+', default=[10000, 20000, 30000, 40000, 50000, 60000])
     parser.add_argument('--seconds', type=float, default=3.0)
-    parser.add_argument('--writers', nargs='+', default=['fast'], choices=['fast', 'library'],
-                        help="the recorder's MCAP writer: this package's (fast) and/or mcap.writer.Writer (library); "
-                             'the first is the reported recorder, the others rows of their own')
+    parser.add_argument('--writers', nargs='+', default=['fast', 'library'], choices=['fast', 'library'],
+                        help="the recorder's MCAP writer: this package's (fast, the default) and/or "
+                             'mcap.writer.Writer (library); the first is the reported recorder, the others rows '
+                             'of their own')
     args = parser.parse_args()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))

@@ -102,8 +102,8 @@ class BagWriter:
             ``metadata.yaml`` on close and, as an MCAP metadata record ``ppsr_ros.custom_data``, at the
             start of every file, so that :func:`recover_bag` can rebuild it after a crash.
         writer: ``'fast'`` (:class:`ppsr_ros.mcap_writer.McapWriter`) or ``'library'``
-            (``mcap.writer.Writer``); default: the environment's ``PPSR_MCAP_WRITER``, else ``'fast'``
-            (README: Bags, for what each costs).
+            (``mcap.writer.Writer``: the same bytes, a dearer per-message path); default: the environment's
+            ``PPSR_MCAP_WRITER``, else ``'fast'`` (README: Bags, for the measurement behind the choice).
 
     Raises:
         BagError: when the path exists or cannot be created.
@@ -629,7 +629,7 @@ def _rewrite(file: Path, schemas: dict[int, Schema], channels: dict[int, Channel
              messages: list[Message], metadata: list[Metadata]) -> None:
     tmp = file.with_suffix('.mcap.tmp')
     with open(tmp, 'wb') as stream:
-        writer = McapWriter(stream, compression='zstd')
+        writer = LibraryWriter(stream, compression='zstd')  # speed does not matter here: the library's
         writer.start(profile='ros2', library='ppsr_ros recover')
         for record in metadata:
             writer.add_metadata(record.name, record.metadata)
