@@ -245,8 +245,8 @@ class LibraryWriter:
     What ``ppsr recover`` rewrites files with, and the bags when ``PPSR_MCAP_WRITER=library``
     (``ppsr_ros.bagio.BagWriter``). ``benchmarks/recorder_throughput.py --writers fast library`` measures
     the recorder with each against the bare writer over DDS; the library's lossless rate was 0.75-1.00 x
-    that floor in three runs, the fast writer's 1.00-2.00 x, so the fast writer stays the default
-    (README: Bags).
+    that floor in four runs (mean 0.87), the fast writer's 0.75-2.00 x (mean 1.27), so the fast writer
+    stays the default (README: Bags).
     """
 
     def __init__(self, stream: IO[bytes], *, chunk_bytes: int = 1 << 20, compression: str = 'zstd') -> None:
