@@ -15,7 +15,8 @@ from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
-__all__ = ['autostart', 'declare', 'import_type', 'lifecycle_label', 'pose_message', 'run_node', 'stamp_ns',
+__all__ = ['AUTOSTART', 'autostart', 'declare', 'import_type', 'lifecycle_label', 'pose_message', 'run_node',
+           'stamp_ns',
            'time_from_ns']
 
 N = TypeVar('N', bound=Node)
@@ -70,17 +71,28 @@ def declare(node: Node, name: str, default: Any, description: str, *, low: float
     return value
 
 
-def autostart(node: Any) -> None:
+#: the description of the managed nodes' ``autostart`` parameter
+AUTOSTART = 'configure and activate at start (false: wait for the lifecycle services, as a managed node)'
+
+
+def autostart(node: Any, release: Callable[[], object]) -> None:
     """Configure and activate a lifecycle node at once (its ``autostart`` parameter), as a plain node starts.
+
+    On a failed transition, or a SIGINT meanwhile, ``release()`` undoes what configure made before the
+    error goes on (a failure ends the process with its one-line reason).
 
     Raises:
         PpsrError: when a transition fails, with the node's reason (``node.failure``).
     """
     from rclpy.lifecycle import TransitionCallbackReturn
 
-    for step, trigger in (('configure', node.trigger_configure), ('activate', node.trigger_activate)):
-        if trigger() != TransitionCallbackReturn.SUCCESS:
-            raise PpsrError(getattr(node, 'failure', '') or f'the {step} transition failed')
+    try:
+        for step, trigger in (('configure', node.trigger_configure), ('activate', node.trigger_activate)):
+            if trigger() != TransitionCallbackReturn.SUCCESS:
+                raise PpsrError(getattr(node, 'failure', '') or f'the {step} transition failed')
+    except BaseException:
+        release()
+        raise
 
 
 def lifecycle_label(node: Any) -> str:

@@ -24,7 +24,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from ppsr_ros.bagio import BagWriter, qos_dict
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import BagError, PpsrError
-from ppsr_ros.node_util import autostart, declare, import_type, lifecycle_label, run_node
+from ppsr_ros.node_util import AUTOSTART, autostart, declare, import_type, lifecycle_label, run_node
 from ppsr_ros.qos import compatible_subscription_qos
 
 __all__ = ['RecorderNode', 'main']
@@ -68,8 +68,7 @@ class RecorderNode(LifecycleNode):
         declare(self, 'file_stem', '', '.mcap files are named <file_stem>_<i>.mcap (default: the bag directory name)')
         declare(self, 'custom_data', Parameter.Type.STRING_ARRAY,
                 'key=value strings: the bag custom_data, kept in every file')
-        declare(self, 'autostart', True,
-                'configure and activate at start (false: wait for the lifecycle services, as a managed node)')
+        declare(self, 'autostart', True, AUTOSTART)
         self.output = str(self.get_parameter('output').value)
         if not self.output:
             raise PpsrError('parameter output (the bag directory to create) is required')
@@ -101,11 +100,7 @@ class RecorderNode(LifecycleNode):
                                        warn=('gaps.',))
         self._autostart = bool(self.get_parameter('autostart').value)
         if self._autostart:
-            try:
-                autostart(self)  # a failure ends the process with its one-line reason
-            except BaseException:  # (a SIGINT meanwhile too): release what configure made, then stop
-                self.stop()
-                raise
+            autostart(self, self.stop)
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:

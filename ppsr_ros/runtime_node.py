@@ -49,7 +49,16 @@ from rclpy.parameter import Parameter
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
-from ppsr_ros.node_util import autostart, declare, import_type, lifecycle_label, pose_message, run_node, stamp_ns
+from ppsr_ros.node_util import (
+    AUTOSTART,
+    autostart,
+    declare,
+    import_type,
+    lifecycle_label,
+    pose_message,
+    run_node,
+    stamp_ns,
+)
 from ppsr_ros.qos import RELIABLE, SENSOR
 from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
@@ -94,8 +103,7 @@ class RuntimeNode(LifecycleNode):
                 'seconds to wait for the observation of an action before asking again', low=0.001)
         declare(self, 'observation_retries', 3,
                 'times an action is sent again before the episode ends as failed', low=0)
-        declare(self, 'autostart', True,
-                'configure and activate at start (false: wait for the lifecycle services, as a managed node)')
+        declare(self, 'autostart', True, AUTOSTART)
         self.path = str(self.get_parameter('model').value)
         if not self.path:
             raise PpsrError('parameter model (the model file) is required')
@@ -138,11 +146,7 @@ class RuntimeNode(LifecycleNode):
                                        error=('timed_out',))
         self._autostart = bool(self.get_parameter('autostart').value)
         if self._autostart:
-            try:
-                autostart(self)  # a failure ends the process with its one-line reason
-            except BaseException:  # (a SIGINT meanwhile too): release what configure made, then stop
-                self._release()
-                raise
+            autostart(self, self._release)
 
     def _reset_episode_state(self) -> None:
         self._state = 'waiting'           # waiting -> resetting -> stepping -> ... -> done
@@ -153,7 +157,7 @@ class RuntimeNode(LifecycleNode):
         self._pending_msg: Action | None = None  # that action, to send again
         self._pending_since = 0.0
         self._retries_left = 0
-        self._held: tuple[int, int, int, float, np.ndarray, bool] | None = None  # decided while paused
+        self._held: tuple[int, int, int, float, np.ndarray] | None = None  # decided while paused
         self._reset_sent_ns = 0
         self._first_obs: tuple[np.ndarray, bool] | None = None  # the episode's first observation, at goal
         self._first_stamp: int | None = None  # its stamp, as the reset's answer says
@@ -455,14 +459,16 @@ class RuntimeNode(LifecycleNode):
                 return
             action, value = self.policy.act(state)
             decided = time.perf_counter()
-            self._timing.append((started - queued, decided - started, 0.0))
+            decision = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0])
             if self._active:
-                self._emit(episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0], True)
+                self._timing.append((started - queued, decided - started, self._emit(*decision)))
             else:  # paused: sent on the next activate
-                self._held = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0], False)
+                self._held = decision
 
-    def _emit(self, episode: int, step: int, index: int, value: float, state: np.ndarray, timed: bool) -> None:
-        """Publish the action for ``step + 1`` (then its belief) and wait for its observation; holds the lock."""
+    def _emit(self, episode: int, step: int, index: int, value: float, state: np.ndarray) -> float:
+        """Publish the action for ``step + 1`` (then its belief) and wait for its observation; holds the lock.
+
+        Returns the seconds spent building and publishing the action."""
         started = time.perf_counter()
         self._last_action = index
         now = self.get_clock().now()
@@ -473,9 +479,7 @@ class RuntimeNode(LifecycleNode):
         msg.header.frame_id = 'belief_runtime'
         self._pending_msg, self._pending_since, self._retries_left = msg, time.monotonic(), self.obs_retries
         self._action_pub.publish(msg)  # the action first: it is what the robot waits for
-        if timed and self._timing:
-            hand_off, look_up, _ = self._timing[-1]
-            self._timing[-1] = (hand_off, look_up, time.perf_counter() - started)
+        published = time.perf_counter() - started
         self.actions_sent += 1
         belief = Belief(episode=episode, step=step, state=[float(v) for v in state], action=index,
                         value=value, model_id=self.model_id)
@@ -485,6 +489,7 @@ class RuntimeNode(LifecycleNode):
             mean, var = self.decoder.decode(state)
             self._pose_pub.publish(pose_message(self.record.pose_axes, mean[0], msg.header.stamp, self._obs_frame,
                                                 var[0]))
+        return published
 
     def report(self) -> dict[str, Any]:
         """Counts for the log when the node stops, and for ``/diagnostics`` while it runs."""
