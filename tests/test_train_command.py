@@ -167,3 +167,25 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
         dst = _rewrite(tmp_path / 'best.npz', tmp_path / f'bad_{key}.npz', meta_edit=edit)
         with pytest.raises(ModelError, match=f'policy {key} {bad!r} is not one of'):
             load_model(dst)
+
+
+def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, Path], tmp_path: Path) -> None:
+    """What results/model_identity.md relies on: training (and the paper planning) is a function of its inputs."""
+    again = _ppsr('train', str(ROOM), '--method', 'spectral', '--dim', '4', '--out', str(tmp_path / 'again'), *SMALL)
+    other = _ppsr('train', str(ROOM), '--method', 'spectral', '--dim', '4', '--out', str(tmp_path / 'other'),
+                  '--seed', '1', *SMALL)
+    assert again.returncode == 0 and other.returncode == 0, again.stderr + other.stderr
+
+    def compare(a: Path, b: Path) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, str(REPO / 'scripts' / 'compare_models.py'), str(a), str(b)],
+                              capture_output=True, text=True, timeout=60)
+
+    same = compare(models['spectral'], tmp_path / 'again.npz')
+    assert same.returncode == 0 and same.stdout.strip().endswith('all arrays bit-identical'), same.stdout
+    assert 'plan_actions' in same.stdout  # the policy's arrays are compared too
+    differ = compare(models['spectral'], tmp_path / 'other.npz')
+    assert differ.returncode == 1 and 'test_centres' in differ.stdout and 'differs' in differ.stdout, differ.stdout
+    broken = tmp_path / 'broken.npz'
+    broken.write_bytes(b'not a zip')
+    unreadable = compare(models['spectral'], broken)
+    assert unreadable.returncode == 2 and 'cannot read' in unreadable.stderr
