@@ -123,6 +123,28 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float) 
     return predicate()
 
 
+def call_service(executor: object, client: object, request: object, timeout: float = 60.0,
+                 resend_after: float | None = None) -> object:
+    """Call a service from a probe node and wait for its answer; returns the response.
+
+    Waits for the server first, then for the answer until ``timeout``. An answer can be lost when the
+    server's response writer has not yet matched this client's reader (``service_is_ready`` sees the
+    server, not that matching); with ``resend_after`` the request is sent again each time that many
+    seconds pass without an answer, so use it only for requests that may be repeated. Under load a
+    reset once went unanswered for 10 s (the deadline the test had then).
+    """
+    deadline = time.monotonic() + timeout
+    name = client.srv_name  # type: ignore[attr-defined]
+    assert spin_until(executor, client.service_is_ready, timeout), f'{name} not served'  # type: ignore[attr-defined]
+    while True:
+        future = client.call_async(request)  # type: ignore[attr-defined]
+        left = deadline - time.monotonic()
+        if spin_until(executor, future.done, max(0.0, left if resend_after is None else min(left, resend_after))):
+            return future.result()
+        if time.monotonic() >= deadline:
+            raise AssertionError(f'no answer from {name} within {timeout} s')
+
+
 def listen(executor: object, name: str, topics: dict[str, tuple[type, str, object]]
            ) -> tuple[object, dict[str, list]]:
     """A probe node on ``executor`` that appends every message of ``topics`` (key: (type, topic, qos))

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import spin_until
+from conftest import call_service, spin_until
 
 pytestmark = [pytest.mark.topic]
 
@@ -32,10 +32,7 @@ class Managed:
                 self.status.append({kv.key: kv.value for kv in s.values})
 
     def _call(self, client: Any, request: Any) -> Any:
-        assert spin_until(self.executor, client.service_is_ready, 60.0), f'{client.srv_name} not served'
-        future = client.call_async(request)
-        assert spin_until(self.executor, future.done, 60.0), f'no answer from {client.srv_name}'
-        return future.result()
+        return call_service(self.executor, client, request)  # never sent twice: a transition must not repeat
 
     def state(self) -> str:
         from lifecycle_msgs.srv import GetState

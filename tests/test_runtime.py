@@ -147,7 +147,7 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     spin_until(executor, lambda: False, timeout=0.5)
     assert actions == []                                   # nothing acted on
     image_pub.publish(image(announced[0], data=good))  # the episode's first image, as announced
-    assert spin_until(executor, lambda: len(actions) == 1, timeout=10.0), processes.log(runtime)
+    assert spin_until(executor, lambda: len(actions) == 1, timeout=60.0), processes.log(runtime)
     first = actions[0]
     assert (first.step, first.episode) == (1, 1)
     for i in range(200):                                   # a flood of unsolicited images
@@ -156,7 +156,7 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     assert len(actions) == 1                               # none of them became an action
     stamp = first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
     image_pub.publish(image(stamp, data=good))             # the answer to the pending action: served
-    assert spin_until(executor, lambda: len(actions) == 2, timeout=10.0), processes.log(runtime)
+    assert spin_until(executor, lambda: len(actions) == 2, timeout=60.0), processes.log(runtime)
     assert actions[1].step == 2
     assert processes.stop(runtime) == 0
     log = processes.log(runtime)

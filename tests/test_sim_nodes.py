@@ -6,7 +6,7 @@ import signal
 
 import numpy as np
 import pytest
-from conftest import listen, spin_until, wait_for
+from conftest import call_service, listen, spin_until, wait_for
 
 pytestmark = [pytest.mark.topic]
 
@@ -49,7 +49,7 @@ def test_explorer_drives_a_sim_in_lockstep(world: str, executor, processes) -> N
                                '-p', f'observation_topic:={obs_topic}')
     assert spin_until(executor, lambda: explorer.poll() is not None, timeout=60.0), processes.log(explorer)
     assert explorer.returncode == 0, processes.log(explorer)
-    spin_until(executor, lambda: len(got['gt']) >= K * (L + 1), timeout=5.0)
+    spin_until(executor, lambda: len(got['gt']) >= K * (L + 1), timeout=30.0)
     assert processes.stop(sim, signal.SIGTERM) == 0, processes.log(sim)
 
     actions = got['action']
@@ -94,11 +94,11 @@ def test_sim_rejects_bad_actions_and_keeps_serving(executor, processes) -> None:
                           '-p', 'start_state:=[10.0, 10.0, 0.0]')
     assert spin_until(executor, lambda: reset.service_is_ready() and pub.get_subscription_count() > 0,
                       timeout=20.0), processes.log(sim)
-    future = reset.call_async(Reset.Request(state=[20.0, 10.0, 1.5707963267948966]))
-    assert spin_until(executor, future.done, timeout=10.0)
-    episode = future.result().episode
-    assert future.result().success and episode == 1
-    assert spin_until(executor, lambda: any(g.episode == 1 for g in got['gt']), timeout=5.0)
+    # a reset may be sent again when its answer is lost; each starts an episode, from the same pose
+    answer = call_service(executor, reset, Reset.Request(state=[20.0, 10.0, 1.5707963267948966]), resend_after=10.0)
+    ep = answer.episode
+    assert answer.success and ep >= 1
+    assert spin_until(executor, lambda: any(g.episode == ep for g in got['gt']), timeout=30.0)
     n_gt = len(got['gt'])
 
     def send(ep: int, step: int, index: int, ns_stamp: int) -> None:
@@ -106,38 +106,37 @@ def test_sim_rejects_bad_actions_and_keeps_serving(executor, processes) -> None:
         a.header.stamp = time_from_ns(ns_stamp)
         pub.publish(a)
 
-    send(1, 1, 6, 101)      # index out of range
-    send(0, 1, 3, 102)      # old episode
-    send(1, 3, 3, 103)      # step out of sequence
-    send(1, 0, 3, 104)      # step 0 is the reset's
+    send(ep, 1, 6, 101)      # index out of range
+    send(ep - 1, 1, 3, 102)  # old episode
+    send(ep, 3, 3, 103)      # step out of sequence
+    send(ep, 0, 3, 104)      # step 0 is the reset's
     spin_until(executor, lambda: False, timeout=1.0)
     assert len(got['gt']) == n_gt                          # nothing published for them
-    send(1, 1, 4, 200)      # a good one: forward
-    send(1, 1, 4, 201)      # its duplicate with another stamp: ignored
-    assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1, timeout=5.0)
+    send(ep, 1, 4, 200)      # a good one: forward
+    send(ep, 1, 4, 201)      # its duplicate with another stamp: ignored
+    assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1, timeout=30.0)
     spin_until(executor, lambda: False, timeout=0.5)
     assert len(got['gt']) == n_gt + 1
     g = got['gt'][-1]
-    assert (g.episode, g.step, _stamp(g)) == (1, 1, 200)
+    assert (g.episode, g.step, _stamp(g)) == (ep, 1, 200)
     assert np.allclose(g.state, [20.0, 11.0, np.pi / 2])  # the world moved exactly once, from the given pose
     # the same action again (same stamp): its observation once more, the world not stepped (images are best
     # effort, so ask until two have come)
     repeats = 0
     while len([m for m in got['obs'] if _stamp(m) == 200]) < 2 and repeats < 5:
-        send(1, 1, 4, 200)
+        send(ep, 1, 4, 200)
         repeats += 1
         spin_until(executor, lambda r=repeats: len(got['gt']) >= n_gt + 1 + r and
                    len([m for m in got['obs'] if _stamp(m) == 200]) >= 2, timeout=3.0)
-    assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1 + repeats, timeout=5.0)
+    assert spin_until(executor, lambda: len(got['gt']) == n_gt + 1 + repeats, timeout=30.0)
     for again in got['gt'][n_gt + 1:]:
-        assert (again.episode, again.step, _stamp(again)) == (1, 1, 200) and list(again.state) == list(g.state)
+        assert (again.episode, again.step, _stamp(again)) == (ep, 1, 200) and list(again.state) == list(g.state)
     images = [bytes(m.data) for m in got['obs'] if _stamp(m) == 200]
     assert len(images) >= 2
     assert images[0] == images[1]  # the very same image (its noise included), not a new one
     bad = Reset.Request(state=[22.5, 22.5, 0.0])            # inside the obstacle
-    future = reset.call_async(bad)
-    assert spin_until(executor, future.done, timeout=10.0)
-    assert not future.result().success and 'free space' in future.result().message
+    refused = call_service(executor, reset, bad, resend_after=10.0)
+    assert not refused.success and 'free space' in refused.message
     assert processes.stop(sim) == 0
     log = processes.log(sim)
     assert 'rejected action' in log and 'out of range' in log
