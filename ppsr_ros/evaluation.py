@@ -245,7 +245,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
     """
     from ppsr_ros.errors import PpsrError
-    from ppsr_ros.protocols import SELECT_SEED, plan, plan_oracle
+    from ppsr_ros.protocols import SELECT_SEED, cached_oracle, plan
 
     show = report or (lambda row: None)
     worlds = {(m.meta['world'], m.meta.get('layout') or 'paper') for _, m in models}
@@ -288,7 +288,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         n, k = protocols.get(proto, (0, 0))
         protocols[proto] = (max(n, int(p['plan_traces'])), max(k, int(p['plan_steps'])))
     for proto, (n_plan, steps) in sorted(protocols.items()):
-        oracle, chosen = plan_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps)
+        oracle, chosen = cached_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps)
         oracle.require_converged()
         add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,

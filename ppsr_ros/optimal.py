@@ -311,10 +311,11 @@ def _solve(args: tuple[str, FloatArray, str, int]) -> tuple[IntArray, IntArray]:
     return optimum(world, starts, layout=layout, max_steps=max_steps)
 
 
-def cache_dir() -> Path:
-    """Where solved start sets are kept: ``$PPSR_CACHE_DIR`` or ``~/.cache/ppsr_ros``, subfolder ``optimum``."""
+def cache_dir(kind: str = 'optimum') -> Path:
+    """Where computed results are kept: ``$PPSR_CACHE_DIR`` or ``~/.cache/ppsr_ros``, subfolder ``kind``
+    (``optimum``: solved start sets; ``oracle``: planned oracles, :func:`ppsr_ros.protocols.cached_oracle`)."""
     root = os.environ.get('PPSR_CACHE_DIR') or os.path.join(os.path.expanduser('~'), '.cache', 'ppsr_ros')
-    return Path(root) / 'optimum'
+    return Path(root) / kind
 
 
 def cached_optimum(world: str, starts: FloatArray, *, layout: str = 'paper', max_steps: int = 200,

@@ -33,8 +33,8 @@ from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
-__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'belief_experience', 'oracle_experience', 'plan', 'plan_best',
-           'plan_oracle', 'plan_paper', 'simulated_experience', 'tracked_experience']
+__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'belief_experience', 'cached_oracle', 'oracle_experience',
+           'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience', 'tracked_experience']
 
 PROTOCOLS = ('paper', 'best')
 #: selection starts come from seed ``SELECT_SEED + seed``; the simulated belief points from ``POINTS_SEED + seed``
@@ -250,3 +250,59 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
                             report or (lambda line: None))
     policy = planned[id(points[chosen['rewards']]), chosen['neighbours'], chosen['gamma']]
     return policy, {**chosen, 'selection': tried}
+
+
+#: the code an oracle's plan depends on: a change to any of these files makes every cached oracle stale
+_ORACLE_CODE = ('ppsr_ros/protocols.py', 'ppsr_ros/planning.py', 'ppsr_ros/evaluation.py', 'ppsr_ros/worlds.py',
+                'ppsr_ros/learning.py', 'ppsr_ros/_kernels.py', 'ppsr_ros/states.py', 'sim_nodes/room.py',
+                'sim_nodes/pen.py', 'sim_nodes/streams.py')
+_POLICY_ARRAYS = ('points', 'actions', 'backed_up', 'scale', 'allowed')
+_POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual')
+
+
+def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: int, steps: int,
+                  settings: BestSettings | None = None, cache: bool = True) -> tuple[Policy, dict[str, Any]]:
+    """:func:`plan_oracle`, kept per setting in ``cache_dir('oracle')`` (the ``best`` oracle's selection takes minutes).
+
+    The file is named by a digest of the arguments, the settings and the source of every module the plan
+    depends on (:data:`_ORACLE_CODE`), so any change of code or setting plans again. It holds plain arrays
+    and JSON (``allow_pickle=False``); a file that cannot be read, or holds the wrong arrays, is planned
+    again and rewritten. A cache that cannot be written only costs time.
+    """
+    import hashlib
+    import json
+    import os
+    import zipfile
+    from pathlib import Path
+
+    from ppsr_ros.optimal import cache_dir
+
+    cfg = settings or BestSettings()
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256(repr((world, layout, protocol, seed, traces, steps, cfg if protocol == 'best' else None)
+                                 ).encode())
+    for name in _ORACLE_CODE:
+        digest.update((root / name).read_bytes())
+    path = cache_dir('oracle') / f'{world}-{layout}-{protocol}-{digest.hexdigest()[:24]}.npz'
+    if cache:
+        try:
+            with np.load(path, allow_pickle=False) as held:
+                meta = json.loads(str(held['meta']))
+                policy = Policy(**{k: held[k] for k in _POLICY_ARRAYS},
+                                **{k: meta['policy'][k] for k in _POLICY_SCALARS})
+                return policy, meta['chosen']
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+            pass
+    policy, chosen = plan_oracle(world, layout=layout, protocol=protocol, seed=seed, traces=traces, steps=steps,
+                                 settings=settings)
+    if cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            meta = {'policy': {k: getattr(policy, k) for k in _POLICY_SCALARS}, 'chosen': chosen}
+            tmp = path.with_suffix(f'.{os.getpid()}.tmp.npz')
+            np.savez(tmp, meta=np.array(json.dumps(meta, default=float)),
+                     **{k: getattr(policy, k) for k in _POLICY_ARRAYS})
+            tmp.replace(path)
+        except (OSError, TypeError, ValueError):
+            pass
+    return policy, chosen

@@ -139,3 +139,38 @@ def test_evaluate_command_writes_the_json_report(small_room_model: Path, tmp_pat
         assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30 and 'ratio_to_optimal' in a
     assert (tmp_path / 'fig' / 'steps_room_paper.png').stat().st_size > 1000
     assert load_model(small_room_model).policy().converged
+
+
+@pytest.mark.parametrize('protocol', ['paper', 'best'])
+def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """``ppsr evaluate`` plans its oracles once per setting: a kept one is the very policy, a damaged file is
+    planned again, and another seed is another file."""
+    from ppsr_ros import protocols
+
+    monkeypatch.setenv('PPSR_CACHE_DIR', str(tmp_path))
+    small = protocols.BestSettings(traces=300, steps=3, select_episodes=20, neighbours=(4,), gammas=(0.9,))
+    args = dict(layout='paper', protocol=protocol, traces=300, steps=3, settings=small)
+    planned, chosen = protocols.cached_oracle('pen', seed=0, **args)
+    files = list((tmp_path / 'oracle').glob('*.npz'))
+    assert len(files) == 1
+
+    def refuse(*a: object, **k: object) -> None:
+        raise AssertionError('planned again although it was kept')
+
+    real = protocols.plan_oracle
+    monkeypatch.setattr(protocols, 'plan_oracle', refuse)
+    kept, kept_chosen = protocols.cached_oracle('pen', seed=0, **args)
+    assert kept_chosen == json.loads(json.dumps(chosen, default=float))
+    for name in ('points', 'actions', 'backed_up', 'scale', 'allowed'):
+        assert np.array_equal(getattr(kept, name), getattr(planned, name)), name
+        assert getattr(kept, name).dtype == getattr(planned, name).dtype
+    assert (kept.neighbours, kept.gamma, kept.converged) == (planned.neighbours, planned.gamma, planned.converged)
+    starts = np.linspace(-1.4, 1.4, 50)[:, None]
+    assert np.array_equal(kept.act(starts)[0], planned.act(starts)[0])
+    monkeypatch.setattr(protocols, 'plan_oracle', real)
+    files[0].write_bytes(files[0].read_bytes()[:200])  # damaged: planned again, the same policy
+    again, _ = protocols.cached_oracle('pen', seed=0, **args)
+    assert np.array_equal(again.backed_up, planned.backed_up)
+    other, _ = protocols.cached_oracle('pen', seed=1, **args)
+    assert len(list((tmp_path / 'oracle').glob('*.npz'))) == 2 and not np.array_equal(other.points, planned.points)
