@@ -281,8 +281,11 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
     root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha256(repr((world, layout, protocol, seed, traces, steps, cfg if protocol == 'best' else None)
                                  ).encode())
-    for name in _ORACLE_CODE:
-        digest.update((root / name).read_bytes())
+    try:
+        for name in _ORACLE_CODE:
+            digest.update((root / name).read_bytes())
+    except OSError:  # an install without the sources side by side: no cache rather than a stale one
+        cache = False
     path = cache_dir('oracle') / f'{world}-{layout}-{protocol}-{digest.hexdigest()[:24]}.npz'
     if cache:
         try:
