@@ -236,12 +236,12 @@ def summarise(folder: Path = OUT) -> None:
             vals = {m: [r['agents'][i][m] for r in runs] for m in ('mean_steps', 'success_rate', 'ratio_to_optimal')}
             settings = ''
             if a['method'] in ('ppsr', 'spectral'):
-                settings = ', '.join(str(x) for x in {(r['agents'][i]['state'], r['agents'][i]['rewards'],
-                                                       r['agents'][i]['neighbours'], r['agents'][i]['gamma'])
-                                                      for r in runs})
+                settings = ', '.join(str(x) for x in dict.fromkeys(  # distinct, in the order of the seeds
+                    (r['agents'][i]['state'], r['agents'][i]['rewards'], r['agents'][i]['neighbours'],
+                     r['agents'][i]['gamma']) for r in runs))
             elif a['method'] == 'oracle':
-                settings = ', '.join(str(x) for x in {(r['agents'][i]['rewards'], r['agents'][i]['neighbours'],
-                                                       r['agents'][i]['gamma']) for r in runs})
+                settings = ', '.join(str(x) for x in dict.fromkeys(
+                    (r['agents'][i]['rewards'], r['agents'][i]['neighbours'], r['agents'][i]['gamma']) for r in runs))
             name = a['name'].split(' (')[0] if a['method'] not in ('oracle', 'optimal') else a['name']
             if a['method'] == 'optimal':
                 low = np.mean([r['agents'][i]['lower_bound_mean_steps'] for r in runs])
