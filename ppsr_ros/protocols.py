@@ -291,9 +291,8 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
         try:
             with np.load(path, allow_pickle=False) as held:
                 meta = json.loads(str(held['meta']))
-                policy = Policy(**{k: held[k] for k in _POLICY_ARRAYS},
-                                **{k: meta['policy'][k] for k in _POLICY_SCALARS})
-                return policy, meta['chosen']
+                policy = _kept_policy({k: held[k] for k in _POLICY_ARRAYS}, meta['policy'])
+                return policy, dict(meta['chosen'])
         except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
             pass
     policy, chosen = plan_oracle(world, layout=layout, protocol=protocol, seed=seed, traces=traces, steps=steps,
@@ -301,7 +300,7 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
     if cache:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            meta = {'policy': {k: getattr(policy, k) for k in _POLICY_SCALARS}, 'chosen': chosen}
+            meta = {'policy': {k: getattr(policy, k) for k in _POLICY_SCALARS}, 'chosen': chosen}  # cast on load
             tmp = path.with_suffix(f'.{os.getpid()}.tmp.npz')
             np.savez(tmp, meta=np.array(json.dumps(meta, default=float)),
                      **{k: getattr(policy, k) for k in _POLICY_ARRAYS})
@@ -309,3 +308,19 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
         except (OSError, TypeError, ValueError):
             pass
     return policy, chosen
+
+
+def _kept_policy(arrays: dict[str, NDArray], scalars: dict[str, Any]) -> Policy:
+    """A cached oracle's policy, its arrays checked against each other (ValueError when they do not fit)."""
+    points, actions, backed_up, scale, allowed = (arrays[k] for k in _POLICY_ARRAYS)
+    n_actions = int(scalars['n_actions'])
+    if not (points.ndim == 2 and points.dtype == np.float64 and actions.shape == backed_up.shape == (len(points),)
+            and scale.shape == (points.shape[1],) and allowed.ndim == 1 and actions.dtype.kind == 'i'
+            and allowed.dtype.kind == 'i' and len(allowed) and allowed.min() >= 0 and allowed.max() < n_actions
+            and (len(actions) == 0 or (actions.min() >= 0 and actions.max() < n_actions))
+            and np.isfinite(points).all() and np.isfinite(backed_up).all() and np.isfinite(scale).all()):
+        raise ValueError('a cached oracle whose arrays do not fit together')
+    return Policy(points=points, actions=actions, backed_up=backed_up, scale=scale, allowed=allowed,
+                  n_actions=n_actions, neighbours=int(scalars['neighbours']), gamma=float(scalars['gamma']),
+                  tolerance=float(scalars['tolerance']), iterations=int(scalars['iterations']),
+                  converged=bool(scalars['converged']), residual=float(scalars['residual']))

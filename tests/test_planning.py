@@ -168,6 +168,12 @@ def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, 
     assert (kept.neighbours, kept.gamma, kept.converged) == (planned.neighbours, planned.gamma, planned.converged)
     starts = np.linspace(-1.4, 1.4, 50)[:, None]
     assert np.array_equal(kept.act(starts)[0], planned.act(starts)[0])
+    assert kept.converged is True and isinstance(kept.neighbours, int)
+    with np.load(files[0], allow_pickle=False) as held:
+        arrays = {k: held[k] for k in held.files}
+    np.savez(files[0], **{**arrays, 'allowed': np.array([99])})  # readable, but an action the world lacks
+    with pytest.raises(AssertionError, match='planned again'):
+        protocols.cached_oracle('pen', seed=0, **args)
     monkeypatch.setattr(protocols, 'plan_oracle', real)
     files[0].write_bytes(files[0].read_bytes()[:200])  # damaged: planned again, the same policy
     again, _ = protocols.cached_oracle('pen', seed=0, **args)
