@@ -5,6 +5,7 @@ a bad value at start refused in one line."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -25,9 +26,19 @@ NODES = {
 }
 
 
-def _call(executor, future, timeout: float = 30.0):  # noqa: ANN001, ANN202
-    assert spin_until(executor, future.done, timeout), 'no answer from the parameter service'
-    return future.result()
+def _call(executor, send, timeout: float = 60.0, resend_after: float = 10.0):  # noqa: ANN001, ANN202
+    """``send()`` a parameter request and wait for its answer, sending it again every ``resend_after`` s.
+
+    Under load an answer was lost for 30 s right after the services were ready (the server's writer had
+    not matched this client's reader yet); these requests (list, get, describe, a refused set) may be
+    repeated.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        future = send()
+        if spin_until(executor, future.done, min(resend_after, max(0.0, deadline - time.monotonic()))):
+            return future.result()
+    raise AssertionError('no answer from the parameter service')
 
 
 @pytest.mark.parametrize('exe', sorted(NODES))
@@ -49,13 +60,13 @@ def test_parameters_are_described_ranged_and_read_only(exe: str, executor, proce
     assert spin_until(executor, lambda: client.services_are_ready() or proc.poll() is not None, 60.0)
     assert proc.poll() is None, processes.log(proc)
 
-    names = _call(executor, client.list_parameters()).result.names
+    names = _call(executor, lambda: client.list_parameters()).result.names
     builtin = {'use_sim_time', 'start_type_description_service'}  # every rclpy node has these
     own = [n for n in names if n not in builtin and not n.startswith('qos_overrides')]
     defaults = yaml.safe_load(params_file.read_text())['/**']['ros__parameters']
     assert set(own) == set(defaults) | (NO_DEFAULT & set(own)), (exe, sorted(own), sorted(defaults))
     given = {a.split(':=')[0] for a in args if ':=' in a}
-    values = _call(executor, client.get_parameters(sorted(defaults))).values
+    values = _call(executor, lambda: client.get_parameters(sorted(defaults))).values
     for key, value in zip(sorted(defaults), values, strict=True):
         if key not in given:  # the file's value is the node's default and what it runs with
             got = parameter_value_to_python(value)
@@ -63,7 +74,7 @@ def test_parameters_are_described_ranged_and_read_only(exe: str, executor, proce
                 (exe, key, got, defaults[key])
     row = next(line for line in (REPO / 'README.md').read_text().splitlines() if line.startswith(f'| `{exe}` |'))
     assert all(f'`{key}`' in row for key in own), (exe, [k for k in own if f'`{k}`' not in row])  # README's table
-    descriptors = _call(executor, client.describe_parameters(own)).descriptors
+    descriptors = _call(executor, lambda: client.describe_parameters(own)).descriptors
     for d in descriptors:
         assert d.description, f'{exe}: {d.name} has no description'
         assert d.read_only, f'{exe}: {d.name} is not read-only'
@@ -73,12 +84,12 @@ def test_parameters_are_described_ranged_and_read_only(exe: str, executor, proce
     assert ranges and ranges[0].from_value == low, (exe, ranged, ranges)
 
     # a change at run time is refused with a reason (in range or not), and the value stays
-    before = _call(executor, client.get_parameters([ranged])).values[0]
+    before = _call(executor, lambda: client.get_parameters([ranged])).values[0]
     for value in (low, -5):
         value = float(value) if isinstance(low, float) else int(value)
-        result = _call(executor, client.set_parameters([Parameter(ranged, value=value)])).results[0]
+        result = _call(executor, lambda v=value: client.set_parameters([Parameter(ranged, value=v)])).results[0]
         assert not result.successful and 'read-only' in result.reason, (exe, result)
-    after = _call(executor, client.get_parameters([ranged])).values[0]
+    after = _call(executor, lambda: client.get_parameters([ranged])).values[0]
     assert after == before
 
 
