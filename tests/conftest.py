@@ -123,26 +123,32 @@ def spin_until(executor: object, predicate: Callable[[], bool], timeout: float) 
     return predicate()
 
 
-def call_service(executor: object, client: object, request: object, timeout: float = 60.0,
+def await_answer(executor: object, send: Callable[[], object], what: str, timeout: float = 60.0,
                  resend_after: float | None = None) -> object:
-    """Call a service from a probe node and wait for its answer; returns the response.
+    """``send()`` a request (it returns the answer's future) and wait for the answer until ``timeout``.
 
-    Waits for the server first, then for the answer until ``timeout``. An answer can be lost when the
-    server's response writer has not yet matched this client's reader (``service_is_ready`` sees the
-    server, not that matching); with ``resend_after`` the request is sent again each time that many
-    seconds pass without an answer, so use it only for requests that may be repeated. Under load a
-    reset once went unanswered for 10 s (the deadline the test had then).
+    An answer can be lost when the server's response writer has not yet matched this client's reader
+    (the client sees the server ready before that matching): under load a reset went unanswered for
+    10 s and a ``list_parameters`` for 30 s. With ``resend_after`` the request is sent again each time
+    that many seconds pass without an answer, so use it only for requests that may be repeated.
     """
     deadline = time.monotonic() + timeout
-    name = client.srv_name  # type: ignore[attr-defined]
-    assert spin_until(executor, client.service_is_ready, timeout), f'{name} not served'  # type: ignore[attr-defined]
     while True:
-        future = client.call_async(request)  # type: ignore[attr-defined]
+        future = send()
         left = deadline - time.monotonic()
         if spin_until(executor, future.done, max(0.0, left if resend_after is None else min(left, resend_after))):
-            return future.result()
+            return future.result()  # type: ignore[attr-defined]
         if time.monotonic() >= deadline:
-            raise AssertionError(f'no answer from {name} within {timeout} s')
+            raise AssertionError(f'no answer from {what} within {timeout} s')
+
+
+def call_service(executor: object, client: object, request: object, timeout: float = 60.0,
+                 resend_after: float | None = None) -> object:
+    """Wait for ``client``'s server, then call it with ``request`` through :func:`await_answer`."""
+    name = client.srv_name  # type: ignore[attr-defined]
+    assert spin_until(executor, client.service_is_ready, timeout), f'{name} not served'  # type: ignore[attr-defined]
+    return await_answer(executor, lambda: client.call_async(request), name, timeout,  # type: ignore[attr-defined]
+                        resend_after)
 
 
 def listen(executor: object, name: str, topics: dict[str, tuple[type, str, object]]

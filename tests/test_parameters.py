@@ -5,12 +5,11 @@ a bad value at start refused in one line."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
 import yaml
-from conftest import REPO, spin_until
+from conftest import REPO, await_answer, spin_until
 
 pytestmark = [pytest.mark.topic]
 
@@ -26,19 +25,9 @@ NODES = {
 }
 
 
-def _call(executor, send, timeout: float = 60.0, resend_after: float = 10.0):  # noqa: ANN001, ANN202
-    """``send()`` a parameter request and wait for its answer, sending it again every ``resend_after`` s.
-
-    Under load an answer was lost for 30 s right after the services were ready (the server's writer had
-    not matched this client's reader yet); these requests (list, get, describe, a refused set) may be
-    repeated.
-    """
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        future = send()
-        if spin_until(executor, future.done, min(resend_after, max(0.0, deadline - time.monotonic()))):
-            return future.result()
-    raise AssertionError('no answer from the parameter service')
+def _call(executor, send):  # noqa: ANN001, ANN202
+    # list, get, describe and a refused set may be repeated: sent again every 10 s without an answer
+    return await_answer(executor, send, 'the parameter service', resend_after=10.0)
 
 
 @pytest.mark.parametrize('exe', sorted(NODES))
