@@ -177,9 +177,8 @@ def await_labels(executor: object, node: object, ns: str, labels: list, timeout:
     deadline = time.monotonic() + timeout
     assert spin_until(executor, client.service_is_ready, timeout), f'no {ns}/reset service'
     while time.monotonic() < deadline:
-        future = client.call_async(Reset.Request())
-        assert spin_until(executor, future.done, max(0.0, deadline - time.monotonic())), f'{ns}/reset did not answer'
-        episode = future.result().episode
+        episode = await_answer(executor, lambda: client.call_async(Reset.Request()), f'{ns}/reset',  # type: ignore[attr-defined]
+                               max(0.0, deadline - time.monotonic()), resend_after=10.0).episode  # type: ignore[attr-defined]
         if spin_until(executor, lambda e=episode: any(g.episode == e for g in labels), 1.0):
             return
     raise AssertionError(f'no label on {ns}/ground_truth within {timeout} s')

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,9 @@ import pytest
 from conftest import call_service, spin_until
 
 pytestmark = [pytest.mark.topic]
+
+_AFTER = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive', 'cleanup': 'unconfigured',
+          'shutdown': 'finalized'}  # the primary state each transition ends in when it succeeds
 
 
 class Managed:
@@ -31,20 +35,32 @@ class Managed:
             if s.name == self.name:
                 self.status.append({kv.key: kv.value for kv in s.values})
 
-    def _call(self, client: Any, request: Any) -> Any:
-        return call_service(self.executor, client, request)  # never sent twice: a transition must not repeat
-
     def state(self) -> str:
         from lifecycle_msgs.srv import GetState
 
-        return self._call(self.get, GetState.Request()).current_state.label
+        # asking again is harmless: under load an answer was lost for 60 s (see conftest.await_answer)
+        return call_service(self.executor, self.get, GetState.Request(), resend_after=10.0).current_state.label
 
-    def transition(self, label: str) -> bool:
+    def transition(self, label: str, timeout: float = 60.0) -> bool:
+        """Request ``label`` and return its success. A transition is not sent twice blindly: when no answer
+        comes within 10 s, the node's state says whether the request was carried out (its answer lost) or
+        never arrived, and only then is it sent again."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
 
         self.since = len(self.status)  # statuses that came before the answer may be older than the transition
-        return self._call(self.change, ChangeState.Request(transition=Transition(label=label))).success
+        request = ChangeState.Request(transition=Transition(label=label))
+        before = self.state()
+        assert spin_until(self.executor, self.change.service_is_ready, timeout), f'{self.name}/change_state not served'
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            future = self.change.call_async(request)
+            if spin_until(self.executor, future.done, min(10.0, max(0.0, deadline - time.monotonic()))):
+                return future.result().success
+            now = self.state()
+            if now != before:  # carried out, only the answer was lost
+                return now == _AFTER[label]
+        raise AssertionError(f'no answer from {self.name}/change_state ({label}) within {timeout} s')
 
     since = 0
 
