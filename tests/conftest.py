@@ -130,8 +130,9 @@ def await_answer(executor: object, send: Callable[[], object], what: str, timeou
     An answer can be lost when the server's response writer has not yet matched this client's reader
     (the client sees the server ready before that matching; Fast DDS's server waits 100 ms for the
     match and then drops the answer, ros2/rmw_fastrtps#390 and #467): under load a reset went
-    unanswered for 10 s, a ``list_parameters`` for 30 s and, in CI, a lifecycle ``get_state`` for 60 s. With ``resend_after`` the request is sent again each time
-    that many seconds pass without an answer, so use it only for requests that may be repeated.
+    unanswered for 10 s, a ``list_parameters`` for 30 s and, in CI, a lifecycle ``get_state`` for 60 s.
+    With ``resend_after`` the request is sent again each time that many seconds pass without an
+    answer, so use it only for requests that may be repeated.
     """
     deadline = time.monotonic() + timeout
     while True:

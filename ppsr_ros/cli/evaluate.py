@@ -19,7 +19,7 @@ HELP = 'closed-loop evaluation of models beside the optimum, the random agent an
 
 def add_arguments(ev: argparse.ArgumentParser, worlds: list[str], layouts: list[str]) -> None:
     """The verb's options."""
-    ev.add_argument('models', nargs='+', metavar='MODEL')
+    ev.add_argument('models', nargs='+', metavar='MODEL', help='model files (.npz) written by ppsr train')
     ev.add_argument('--episodes', type=COUNT, default=1000,
                     help='random start poses (default 1000, a few seconds; the reported results use 10000)')
     ev.add_argument('--seed', type=SEED, default=0, help='seed of the start poses (default 0)')

@@ -12,7 +12,7 @@ HELP = 'check a bag through and say what is inside it, or what a model file hold
 
 def add_arguments(info: argparse.ArgumentParser, worlds: list[str], layouts: list[str]) -> None:
     """The verb's options."""
-    info.add_argument('path')
+    info.add_argument('path', metavar='BAG|MODEL', help='a bag folder (metadata.yaml + .mcap) or a model file (.npz)')
 
 
 def cmd_info(args: argparse.Namespace) -> int:

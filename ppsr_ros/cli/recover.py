@@ -11,7 +11,7 @@ HELP = "rebuild the index and metadata of a killed recorder's bag"
 
 def add_arguments(recover: argparse.ArgumentParser, worlds: list[str], layouts: list[str]) -> None:
     """The verb's options."""
-    recover.add_argument('path')
+    recover.add_argument('path', metavar='BAG', help='the bag folder a killed recorder left (NAME or NAME.partial)')
 
 
 def cmd_recover(args: argparse.Namespace) -> int:

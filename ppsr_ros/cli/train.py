@@ -24,7 +24,7 @@ HELP = 'learn a spectral TPSR or a P-PSR from bags and plan its policy'
 
 def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: list[str]) -> None:
     """The verb's options."""
-    train.add_argument('bags', nargs='+', metavar='BAG')
+    train.add_argument('bags', nargs='+', metavar='BAG', help='bag folders of one world (ppsr record or your own)')
     train.add_argument('--method', choices=['spectral', 'ppsr'], required=True)
     train.add_argument('--dim', type=COUNT, default=5, help='state dimension d (default 5)')
     train.add_argument('--out', required=True, help='model file to write (.npz)')
