@@ -20,11 +20,11 @@ _AFTER = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive
 class Managed:
     """Lifecycle and diagnostics of one node, seen from a probe node of the test."""
 
-    def __init__(self, executor: Any, probe: Any, name: str) -> None:
+    def __init__(self, executor: Any, probe: Any, name: str, proc: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from lifecycle_msgs.srv import ChangeState, GetState
 
-        self.executor, self.name = executor, name
+        self.executor, self.name, self.proc = executor, name, proc  # proc: the node's process
         self.change = probe.create_client(ChangeState, f'{name}/change_state')
         self.get = probe.create_client(GetState, f'{name}/get_state')
         self.status: list[dict[str, str]] = []  # this node's /diagnostics values, in order
@@ -44,7 +44,8 @@ class Managed:
     def transition(self, label: str, timeout: float = 60.0) -> bool:
         """Request ``label`` and return its success. A transition is not sent twice blindly: when no answer
         comes within 10 s, the node's state says whether the request was carried out (its answer lost) or
-        never arrived, and only then is it sent again."""
+        never arrived, and only then is it sent again. A node that was asked to shut down may exit with
+        the answer unsent (under load it did): there its process's exit says it was carried out."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
 
@@ -57,6 +58,8 @@ class Managed:
             future = self.change.call_async(request)
             if spin_until(self.executor, future.done, min(10.0, max(0.0, deadline - time.monotonic()))):
                 return future.result().success
+            if label == 'shutdown' and spin_until(self.executor, lambda: self.proc.poll() is not None, 30.0):
+                return self.proc.returncode == 0
             now = self.state()
             if now != before:  # carried out, only the answer was lost
                 return now == _AFTER[label]
@@ -90,7 +93,7 @@ def test_runtime_lifecycle_pauses_and_resumes_its_episode(small_room_model: Path
     executor.add_node(probe)
     actions: list[Any] = []
     probe.create_subscription(Action, f'{ns}/action', actions.append, RELIABLE)
-    node = Managed(executor, probe, f'{ns}/belief_runtime')
+    node = Managed(executor, probe, f'{ns}/belief_runtime', proc)
 
     assert node.state() == 'unconfigured'
     assert node.transition('configure') and node.state() == 'inactive'
@@ -136,7 +139,7 @@ def test_recorder_lifecycle_writes_only_while_active_and_loses_nothing(executor,
     probe = rclpy.create_node('lc_rec_probe', context=executor.context)
     executor.add_node(probe)
     pub = probe.create_publisher(String, f'{ns}/chatter', RELIABLE)
-    node = Managed(executor, probe, f'{ns}/recorder')
+    node = Managed(executor, probe, f'{ns}/recorder', proc)
     topic = f'{ns}/chatter'
 
     assert node.state() == 'unconfigured' and not bag.exists()
