@@ -157,7 +157,7 @@ def test_priors_preserve_pose_topology_better_and_do_not_collapse(layout: str) -
     sv = np.linalg.svd(ppsr.A_, compute_uv=False)
     assert sv.min() > 0.5 and sv.max() < 1.5, sv
     # the d - 1 learned directions all carry variance on held-out data (the fixed leading direction,
-    # which carries the normaliser, is nearly constant by design)
+    # which carries the normaliser, is nearly constant on purpose)
     eig = np.linalg.eigvalsh(np.cov(ppsr.embed_histories(test).T))
     assert (eig > 0.05 * eig.max()).sum() >= ppsr.dim - 1, eig
     assert ppsr.losses_after_['label_consistency_1'] < ppsr.losses_before_['label_consistency_1']
