@@ -128,11 +128,12 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
             actions = counter_integers(action_key, env.ids[rows], np.full(len(rows), t), w.n_actions)
         elif kind == 'oracle':
             assert policy is not None
-            actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric))
+            actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric), seed=seed,
+                                    episodes=env.ids[rows], step=t)
         else:
             assert policy is not None and tracker is not None
             x = tracker.states(rows)
-            actions, _ = policy.act(x if cols is None else x[:, cols])
+            actions, _ = policy.act(x if cols is None else x[:, cols], seed=seed, episodes=env.ids[rows], step=t)
         if taken is not None:
             taken[rows, t] = actions
         clock.lap('decide')
@@ -292,7 +293,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         oracle.require_converged()
         add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
-            rewards=chosen['rewards'])
+            explore=oracle.explore, rewards=chosen['rewards'])
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])
@@ -300,7 +301,8 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         proto, state = p.get('protocol', 'paper'), m.state_kind
         stats = run_agent('belief', model=m, **spread)
         add(f'{method} d={d} {proto} ({name})', method, list(range(d)), stats, model=name, protocol=proto, state=state,
-            rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'])
+            rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'],
+            explore=p.get('explore', 0.0))
         if name not in with_subsets:
             continue
         select = dict(common, seed=seed + SELECT_SEED, episodes=max(episodes // 10, 200))
@@ -310,6 +312,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         for r in range(1, d + 1):
             for combo in itertools.combinations(range(d), r):
                 pol = plan(m.experience(), world, dims=combo, **opts)
+                pol.explore = float(p.get('explore', 0.0))
                 s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=combo, **select)
                 tried.append({'dims': list(combo), **s.summary()})
                 if best is None or tried[-1]['mean_steps'] < best[0]:
@@ -317,6 +320,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         selections[name] = {'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
         pol = plan(m.experience(), world, dims=best[1], **opts)
+        pol.explore = float(p.get('explore', 0.0))
         s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], starts=starts,
                               **common)
         add(f'{method} best subset {[i + 1 for i in best[1]]} {proto} ({name})', method, best[1], s, model=name,

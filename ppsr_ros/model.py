@@ -311,6 +311,8 @@ def _validate_meta(path: Path, meta: dict[str, Any]) -> None:
         raise ModelError(f'{path}: policy neighbours {policy["neighbours"]!r:.40} is not an integer in 1..65536')
     if not _is_number(policy['gamma']) or not 0.0 < policy['gamma'] < 1.0:
         raise ModelError(f'{path}: policy gamma {policy["gamma"]!r:.40} is not in (0, 1)')
+    if 'explore' in policy and (not _is_number(policy['explore']) or not 0.0 <= policy['explore'] < 1.0):
+        raise ModelError(f'{path}: policy explore {policy["explore"]!r:.40} is not a probability in [0, 1)')
     for key in ('tolerance', 'residual'):
         if not _is_number(policy[key]) or policy[key] < 0:
             raise ModelError(f'{path}: policy {key} {policy[key]!r:.40} is not a finite number >= 0')

@@ -15,6 +15,13 @@ average initial state, for one) are one neighbour with their multiplicity and me
 are never broken arbitrarily (:class:`_Lookup`). The greedy policy is the argmax over the *allowed* actions:
 the room's no-op (index 1: no translation, no turn) is excluded by default, because a greedy policy
 on a filtered belief can reach a fixed point and never move again.
+
+A policy may also *explore*: with probability ``explore`` a step takes a uniformly random allowed
+action instead of the greedy one (values stay those of the greedy backup). On a state that does
+not fix the pose (a window of the last images is a finite memory, not the pose) a deterministic
+policy can loop forever where a stochastic one escapes (Singh, Jaakkola and Jordan 1994, *Learning
+without state-estimation in partially observable Markovian decision processes*); the ``best``
+protocol chooses ``explore`` on selection starts, the paper's planner is greedy.
 """
 
 from __future__ import annotations
@@ -26,11 +33,14 @@ from numpy.typing import NDArray
 
 from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
+from sim_nodes.streams import counter_integers, counter_uniform, stream_key
 
 __all__ = ['LOOKUP', 'Policy', 'Transitions', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
 LOOKUP = 'knn-merged-repeats-index-ties'
+#: salts of the exploration streams: whether a step explores, and which allowed action it takes
+EXPLORE_SALTS = (23_456, 34_567)
 
 FloatArray = NDArray[np.float64]
 
@@ -128,6 +138,7 @@ class Policy:
     iterations: int
     converged: bool
     residual: float
+    explore: float = 0.0        # probability of a uniformly random allowed action instead of the greedy one
     _cache: dict[str, tuple[_Lookup, FloatArray]] = field(default_factory=dict, repr=False)
 
     def _lookup(self, which: str) -> tuple[_Lookup, FloatArray]:
@@ -146,9 +157,22 @@ class Policy:
         """``(N, n_actions)`` Q values; ``-inf`` for actions never seen in the experience."""
         return self._q(beliefs, 'all')[0]
 
-    def act(self, beliefs: FloatArray) -> tuple[NDArray[np.int64], FloatArray]:
-        """Greedy actions among the allowed ones (the first of equal values), and their values."""
+    def act(self, beliefs: FloatArray, *, seed: int = 0, episodes: NDArray[np.integer] | None = None,
+            step: int = 0) -> tuple[NDArray[np.int64], FloatArray]:
+        """The actions among the allowed ones, and their values.
+
+        Greedy (the first of equal values), except that with ``episodes`` given and ``explore`` > 0 each
+        row takes, with probability ``explore``, a uniformly random allowed action instead. The draws
+        are functions of ``(seed, episode, step)`` alone (:mod:`sim_nodes.streams`): the live runtime
+        (one row, the run's episode count) and the evaluation (its episode ids) draw alike.
+        """
         q, best = self._q(beliefs, 'allowed')
+        if self.explore > 0.0 and episodes is not None:
+            ids = np.asarray(episodes, np.int64).reshape(-1)
+            steps = np.full(len(ids), int(step), np.int64)
+            coin = counter_uniform(stream_key(seed, EXPLORE_SALTS[0]), ids, steps)
+            pick = counter_integers(stream_key(seed, EXPLORE_SALTS[1]), ids, steps, len(self.allowed))
+            best = np.where(coin < self.explore, pick, best)
         return self.allowed[best], q[np.arange(len(q)), best]
 
     def require_converged(self) -> None:
@@ -165,7 +189,7 @@ class Policy:
         """The scalar settings and the convergence record (for the model file)."""
         return {'n_actions': self.n_actions, 'neighbours': self.neighbours, 'gamma': self.gamma,
                 'tolerance': self.tolerance, 'iterations': self.iterations, 'converged': self.converged,
-                'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP}
+                'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP, 'explore': self.explore}
 
     @classmethod
     def from_parts(cls, experience: Transitions, backed_up: FloatArray, scale: FloatArray,
@@ -182,7 +206,8 @@ class Policy:
                    np.asarray(backed_up, float), np.asarray(scale, float),
                    np.asarray(meta['allowed'], np.int64), int(meta['n_actions']),  # type: ignore[arg-type]
                    int(meta['neighbours']), float(meta['gamma']), float(meta['tolerance']),  # type: ignore[arg-type]
-                   int(meta['iterations']), bool(meta['converged']), float(meta['residual']))  # type: ignore[arg-type]
+                   int(meta['iterations']), bool(meta['converged']), float(meta['residual']),  # type: ignore[arg-type]
+                   float(meta.get('explore', 0.0)))  # type: ignore[arg-type]  # files before it: greedy
 
 
 def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[int] | None = None,

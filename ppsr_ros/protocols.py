@@ -11,8 +11,10 @@
     k and gamma are chosen on *selection* starts -- a start stream of its own (seed ``SELECT_SEED +
     seed``), never the starts an evaluation reports -- first the state kind and rewards at k = 4,
     gamma = 0.9 on a screening share of the points (the first ``screen`` of the walks), then k in
-    {4, 10} x gamma in {0.9, 0.95} on all of them. The oracle gets the same budget and the same
-    selection (rewards on the screening share, then k and gamma) on the true pose.
+    {4, 10} x gamma in {0.9, 0.95} on all of them, then the exploration probability in {0, 0.05,
+    0.1, 0.2} (a uniformly random allowed action instead of the greedy one, :mod:`ppsr_ros.planning`).
+    The oracle gets the same budget and the same selection (rewards on the screening share, then k
+    and gamma, then exploration) on the true pose.
 """
 
 from __future__ import annotations
@@ -128,6 +130,7 @@ class BestSettings:
     rewards: tuple[str, ...] = REWARD_SCHEMES
     neighbours: tuple[int, ...] = (4, 10)
     gammas: tuple[float, ...] = (0.9, 0.95)
+    explores: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -160,13 +163,26 @@ def _screen(points: dict[str, Transitions], walks: int, share: float) -> dict[st
 def _staged(points: Callable[[dict[str, Any], bool], Transitions], first: list[dict[str, Any]], cfg: BestSettings,
             run: Callable[[Transitions, dict[str, Any]], float], report: Report
             ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Screen ``first`` on the screening share, then k x gamma around the winner on all the points."""
-    chosen, tried = _select(first, lambda c: run(points(c, True), c), report)
+    """Screen ``first`` on the screening share, then k x gamma around the winner on all the points, then
+    the winner's exploration probability (no new plan: it changes only how the policy acts). The first two
+    stages act with the first of ``cfg.explores``; a candidate met twice is run once."""
+    memo: dict[tuple[bool, tuple[tuple[str, Any], ...]], float] = {}
+
+    def measured(c: dict[str, Any], screen: bool) -> float:
+        c = dict(c, explore=c.get('explore', cfg.explores[0]))
+        key = (screen, tuple(sorted(c.items())))
+        if key not in memo:
+            memo[key] = run(points(c, screen), c)
+        return memo[key]
+
+    chosen, tried = _select(first, lambda c: measured(c, True), report)
     for t in tried:
         t['points'] = 'screen'
     second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)]
-    chosen, tried2 = _select(second, lambda c: run(points(c, False), c), report)
-    return chosen, tried + tried2
+    chosen, tried2 = _select(second, lambda c: measured(c, False), report)
+    third = [dict(chosen, explore=e) for e in cfg.explores]
+    chosen, tried3 = _select(third, lambda c: measured(c, False), report)
+    return chosen, tried + tried2 + tried3
 
 
 def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], float], report: Report
@@ -178,6 +194,16 @@ def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], fl
         report(f'select {c}: {mean:.1f} steps')
     best = min(tried, key=lambda r: r['mean_steps'])
     return {k: v for k, v in best.items() if k != 'mean_steps'}, tried
+
+
+def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transitions, world: str,
+             c: dict[str, Any]) -> Policy:
+    """The policy of candidate ``c`` (planned once per experience, k and gamma), acting with its ``explore``."""
+    key = (id(experience), c['neighbours'], c['gamma'])
+    if key not in planned:
+        planned[key] = plan(experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
+    planned[key].explore = float(c.get('explore', 0.0))
+    return planned[key]
 
 
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
@@ -203,8 +229,7 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
     planned: dict[tuple[int, int, float], Policy] = {}
 
     def run(experience: Transitions, c: dict[str, Any]) -> float:
-        policy = planned[id(experience), c['neighbours'], c['gamma']] = plan(
-            experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
+        policy = _planned(planned, experience, world, c)
         if not policy.converged:
             return float('inf')
         stats, _ = evaluate_agent('belief', policy=policy, tracker=StateTracker.from_model(model, c['state']), **select)
@@ -215,7 +240,7 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
     chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['state']][c['rewards']],
                             first, cfg, run, show)
     experience = points[chosen['state']][chosen['rewards']]
-    policy = planned[id(experience), chosen['neighbours'], chosen['gamma']]
+    policy = _planned(planned, experience, world, chosen)
     info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],
             'points': 'simulated walks from uniform starts', 'plan_traces': cfg.traces, 'plan_steps': cfg.steps,
             'selection': {'seed': SELECT_SEED + seed, 'episodes': cfg.select_episodes, 'screen': cfg.screen,
@@ -241,14 +266,13 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
     planned: dict[tuple[int, int, float], Policy] = {}
 
     def run(experience: Transitions, c: dict[str, Any]) -> float:
-        policy = planned[id(experience), c['neighbours'], c['gamma']] = plan(
-            experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
+        policy = _planned(planned, experience, world, c)
         return float(evaluate_agent('oracle', policy=policy, **select)[0].steps.mean()) if policy.converged else np.inf
 
     first = [{'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]} for r in cfg.rewards]
     chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['rewards']], first, cfg, run,
                             report or (lambda line: None))
-    policy = planned[id(points[chosen['rewards']]), chosen['neighbours'], chosen['gamma']]
+    policy = _planned(planned, points[chosen['rewards']], world, chosen)
     return policy, {**chosen, 'selection': tried}
 
 
@@ -257,7 +281,7 @@ _ORACLE_CODE = ('ppsr_ros/protocols.py', 'ppsr_ros/planning.py', 'ppsr_ros/evalu
                 'ppsr_ros/learning.py', 'ppsr_ros/_kernels.py', 'ppsr_ros/states.py', 'sim_nodes/room.py',
                 'sim_nodes/pen.py', 'sim_nodes/streams.py')
 _POLICY_ARRAYS = ('points', 'actions', 'backed_up', 'scale', 'allowed')
-_POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual')
+_POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual', 'explore')
 
 
 def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: int, steps: int,
@@ -323,4 +347,5 @@ def _kept_policy(arrays: dict[str, NDArray], scalars: dict[str, Any]) -> Policy:
     return Policy(points=points, actions=actions, backed_up=backed_up, scale=scale, allowed=allowed,
                   n_actions=n_actions, neighbours=int(scalars['neighbours']), gamma=float(scalars['gamma']),
                   tolerance=float(scalars['tolerance']), iterations=int(scalars['iterations']),
-                  converged=bool(scalars['converged']), residual=float(scalars['residual']))
+                  converged=bool(scalars['converged']), residual=float(scalars['residual']),
+                  explore=float(scalars['explore']))

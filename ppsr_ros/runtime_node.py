@@ -78,6 +78,8 @@ class RuntimeNode(LifecycleNode):
     ``wait_for_subscribers`` (start only once ``action`` has this many subscribers, e.g. the simulator
     and a recorder; 0 = at once), ``observation_timeout`` (s, 1.0) and ``observation_retries`` (3):
     how long an action's observation may take before the action is sent again, and how often;
+    ``seed`` (0: the exploration draws of a policy that explores, episode ``i`` of the run at step ``t``
+    as start ``i`` of an evaluation with this seed);
     ``autostart`` (true: configure and activate at once, as a plain node would start).
 
     Lifecycle: *configure* loads and checks the model, compiles the kernels and creates the topics and
@@ -103,8 +105,11 @@ class RuntimeNode(LifecycleNode):
                 'seconds to wait for the observation of an action before asking again', low=0.001)
         declare(self, 'observation_retries', 3,
                 'times an action is sent again before the episode ends as failed', low=0)
+        declare(self, 'seed', 0, "seed of the exploration draws (a model whose policy explores): episode i of this "
+                "run, step t draws as start i of an evaluation with this seed", low=0)
         declare(self, 'autostart', True, AUTOSTART)
         self.path = str(self.get_parameter('model').value)
+        self.seed = int(self.get_parameter('seed').value)
         if not self.path:
             raise PpsrError('parameter model (the model file) is required')
         self.episodes = int(self.get_parameter('episodes').value)
@@ -457,7 +462,7 @@ class RuntimeNode(LifecycleNode):
             if goal or step >= self.max_steps:
                 self._finish_episode()
                 return
-            action, value = self.policy.act(state)
+            action, value = self.policy.act(state, seed=self.seed, episodes=np.array([self.done_episodes]), step=step)
             decided = time.perf_counter()
             decision = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0])
             if self._active:

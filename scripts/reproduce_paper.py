@@ -230,7 +230,7 @@ def summarise(folder: Path = OUT) -> None:
         title = world.capitalize() + (f', {layout} layout' if len(get_world(world).layouts) > 1 else '')
         lines += [f'## {title} — {r0["episodes"]} starts, cap {r0["max_steps"]} steps, {len(runs)} training seed(s) '
                   f'({", ".join(str(r["seed"] - 100) for r in runs)})', '',
-                  '| agent | protocol | state, rewards, k, gamma | mean steps | success | x optimum |',
+                  '| agent | protocol | state, rewards, k, gamma, explore | mean steps | success | x optimum |',
                   '| --- | --- | --- | --- | --- | --- |']
         for i, a in enumerate(r0['agents']):
             vals = {m: [r['agents'][i][m] for r in runs] for m in ('mean_steps', 'success_rate', 'ratio_to_optimal')}
@@ -238,10 +238,11 @@ def summarise(folder: Path = OUT) -> None:
             if a['method'] in ('ppsr', 'spectral'):
                 settings = ', '.join(str(x) for x in dict.fromkeys(  # distinct, in the order of the seeds
                     (r['agents'][i]['state'], r['agents'][i]['rewards'], r['agents'][i]['neighbours'],
-                     r['agents'][i]['gamma']) for r in runs))
+                     r['agents'][i]['gamma'], r['agents'][i].get('explore', 0.0)) for r in runs))
             elif a['method'] == 'oracle':
                 settings = ', '.join(str(x) for x in dict.fromkeys(
-                    (r['agents'][i]['rewards'], r['agents'][i]['neighbours'], r['agents'][i]['gamma']) for r in runs))
+                    (r['agents'][i]['rewards'], r['agents'][i]['neighbours'], r['agents'][i]['gamma'],
+                     r['agents'][i].get('explore', 0.0)) for r in runs))
             name = a['name'].split(' (')[0] if a['method'] not in ('oracle', 'optimal') else a['name']
             if a['method'] == 'optimal':
                 low = np.mean([r['agents'][i]['lower_bound_mean_steps'] for r in runs])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['counter_integers', 'counter_normal', 'stream_key']
+__all__ = ['counter_integers', 'counter_normal', 'counter_uniform', 'stream_key']
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -60,3 +60,9 @@ def counter_integers(key: np.uint64, robots: NDArray[np.integer], draws: NDArray
     """One integer in ``0..high-1`` per robot, a function of ``(key, robot, draw)`` only."""
     words = _bits(key, robots, draws, 1)[:, 0]
     return ((words >> np.uint64(11)).astype(np.float64) * (high / 2.0**53)).astype(np.int64)
+
+
+def counter_uniform(key: np.uint64, robots: NDArray[np.integer], draws: NDArray[np.integer]) -> NDArray[np.float64]:
+    """One uniform in ``[0, 1)`` (53 bits) per robot, a function of ``(key, robot, draw)`` only."""
+    words = _bits(key, robots, draws, 1)[:, 0]
+    return (words >> np.uint64(11)).astype(np.float64) * (1.0 / 2.0**53)

@@ -224,7 +224,7 @@ def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
     best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
-                        neighbours=(4,), gammas=(0.9,))
+                        neighbours=(4,), gammas=(0.9,), explores=(0.0,))
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
                         n_obs_centres=80, iters=60, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'small_room.npz')

@@ -237,7 +237,8 @@ def test_a_model_with_a_flipped_bit_is_refused_or_the_same(capsys, tmp_path: Pat
 
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
                 ('bandwidths', 'observation'), ('policy', 'neighbours'), ('policy', 'gamma'), ('policy', 'allowed'),
-                ('policy', 'n_actions'), ('policy', 'state'), ('policy', 'converged'), ('policy', 'tolerance')]
+                ('policy', 'n_actions'), ('policy', 'state'), ('policy', 'converged'), ('policy', 'tolerance'),
+                ('policy', 'explore')]
 
 
 @FUZZ
@@ -267,7 +268,7 @@ def test_an_edited_model_is_refused_or_usable(tmp_path: Path, model: Path, field
     policy = edited.policy()
     tracker = edited.make_tracker()
     tracker.start(np.full((4, edited.meta['obs_dim']), 0.5))
-    actions, values = policy.act(tracker.states())
+    actions, values = policy.act(tracker.states(), episodes=np.arange(4), step=3)
     assert set(actions.tolist()) <= set(edited.meta['policy']['allowed']) and np.isfinite(values).all()
 
 
@@ -285,7 +286,8 @@ RANGES = {
     ('train', '--traces'): (0, math.inf, True), ('train', '--m'): (1, math.inf, True),
     ('train', '--iters'): (0, math.inf, True), ('train', '--seed'): (0, 2**32 - 1, True),
     ('train', '--neighbours'): (1, math.inf, True), ('train', '--plan-traces'): (1, math.inf, True),
-    ('train', '--gamma'): (0.0, 1.0, False), ('evaluate', '--episodes'): (1, math.inf, True),
+    ('train', '--gamma'): (0.0, 1.0, False), ('train', '--explore'): (0.0, 1.0, False),
+    ('evaluate', '--episodes'): (1, math.inf, True),
     ('evaluate', '--max-steps'): (1, math.inf, True), ('evaluate', '--seed'): (0, 2**32 - 1, True),
     ('record', '--episodes'): (1, math.inf, True), ('record', '--split-bytes'): (0, math.inf, True),
     ('record', '--rate'): (0.0, math.inf, False), ('record', '--noise'): (0.0, math.inf, False),
@@ -313,6 +315,8 @@ def test_a_command_line_value_is_refused_or_inside_its_range(option: tuple[str, 
     assert math.isfinite(value) and low <= value <= high and (not integer or isinstance(value, int))
     if flag == '--gamma':
         assert 0.0 < value < 1.0
+    if flag == '--explore':
+        assert value < 1.0
 
 
 @pytest.mark.parametrize('argv, expected', [

@@ -77,6 +77,44 @@ def test_single_and_batch_look_ups_agree_exactly() -> None:
     assert np.array_equal(policy.act(x)[0], np.array([policy.act(x[i:i + 1])[0][0] for i in range(len(x))]))
 
 
+def test_exploration_is_a_function_of_seed_episode_and_step_alone() -> None:
+    """With ``explore`` > 0 a step takes a uniformly random allowed action with that probability; the
+    draw depends on (seed, episode, step) only, so one live row acts as its row of a batch."""
+    sim = simulate_traces('room', 2000, 3, seed=4)
+    policy = plan(oracle_experience(sim, steps=3, rewards=reward_fn('room'), metric='room'), 'room')
+    x = np.random.default_rng(1).normal(size=(4000, 4)) * policy.scale + policy.points.mean(0)
+    greedy, greedy_q = policy.act(x)
+    ids = np.arange(4000) + 7
+    policy.explore = 0.0
+    assert np.array_equal(policy.act(x, seed=3, episodes=ids, step=5)[0], greedy)  # explore 0: greedy
+    policy.explore = 0.3
+    assert np.array_equal(policy.act(x)[0], greedy)  # no episodes given (a warm-up call): greedy
+    acts, values = policy.act(x, seed=3, episodes=ids, step=5)
+    # a random pick among the 5 allowed actions differs from the greedy one 4 times in 5: 0.3 x 0.8
+    changed = acts != greedy
+    assert 0.2 < changed.mean() < 0.28, changed.mean()
+    assert set(acts.tolist()) <= set(policy.allowed.tolist())
+    q = policy.q_values(x)
+    assert np.array_equal(values, q[np.arange(len(x)), acts])  # the value of the action taken
+    assert np.array_equal(values[~changed], greedy_q[~changed])
+    # every action is picked about equally often when a step explores
+    counts = np.bincount(acts[changed], minlength=6)[policy.allowed]
+    assert counts.min() > 0.5 * counts.mean()
+    single = [policy.act(x[i:i + 1], seed=3, episodes=ids[i:i + 1], step=5)[0][0] for i in range(0, 4000, 37)]
+    assert single == acts[::37].tolist()
+    for other in (dict(seed=4, episodes=ids, step=5), dict(seed=3, episodes=ids + 1, step=5),
+                  dict(seed=3, episodes=ids, step=6)):
+        assert not np.array_equal(policy.act(x, **other)[0], acts)
+    kept = Policy.from_parts(Transitions(policy.points, policy.actions, policy.backed_up, policy.points,
+                                         np.zeros(len(policy.actions), bool)),
+                             policy.backed_up, policy.scale, policy.meta())
+    assert kept.explore == 0.3
+    older = {k: v for k, v in policy.meta().items() if k != 'explore'}  # a file from before: greedy
+    assert Policy.from_parts(Transitions(policy.points, policy.actions, policy.backed_up, policy.points,
+                                         np.zeros(len(policy.actions), bool)),
+                             policy.backed_up, policy.scale, older).explore == 0.0
+
+
 def test_unconverged_policy_is_refused() -> None:
     policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9, max_iter=3)
     assert not policy.converged and policy.iterations == 3

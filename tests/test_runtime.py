@@ -16,15 +16,22 @@ pytestmark = [pytest.mark.topic]
 MAX_STEPS = 25
 
 
-@pytest.fixture
-def model_path(small_room_model: Path) -> Path:
-    return small_room_model
+@pytest.fixture(scope='module')
+def model_path(small_room_model: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small model, acting with exploration (a random allowed action on a quarter of the steps), so
+    that the live path must draw its exploration as the offline evaluation does, step for step."""
+    model = load_model(small_room_model)
+    model.meta['policy']['explore'] = 0.25
+    return model.save(tmp_path_factory.mktemp('exploring') / 'small_room_exploring.npz')
 
 
-def _offline(model_path: Path, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False) -> tuple[np.ndarray, np.ndarray]:
     model = load_model(model_path)
+    policy = model.policy()
+    if greedy:
+        policy.explore = 0.0
     stats, actions = evaluate_agent('belief', world='room', layout='paper', episodes=len(starts), seed=0,
-                                    max_steps=MAX_STEPS, policy=model.policy(), tracker=model.make_tracker(),
+                                    max_steps=MAX_STEPS, policy=policy, tracker=model.make_tracker(),
                                     record_actions=True, starts=starts)
     return actions, stats.success
 
@@ -61,6 +68,7 @@ def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: in
 def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, processes) -> None:
     starts = _choose_starts(model_path)
     offline, success = _offline(model_path, starts)
+    assert not np.array_equal(offline, _offline(model_path, starts, greedy=True)[0])  # some steps explored
     ns = '/runtime_eq'
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')

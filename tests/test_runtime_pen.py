@@ -19,15 +19,15 @@ MAX_STEPS = 15
 @pytest.fixture(scope='module')
 def pen_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A P-PSR pen model with a policy, learned from the pen sample bag by the one training pipeline; the
-    best protocol on the window-filter state (Eq. 15 over the last k steps), so the live path is checked on
-    it too (a few seconds)."""
+    best protocol on the window-filter state (Eq. 15 over the last k steps), acting with exploration, so the
+    live path is checked on both (a few seconds)."""
     from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
     from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'pen'], 'pen')
     best = BestSettings(traces=2000, steps=5, select_episodes=20, states=('window-filter',), rewards=('paper',),
-                        neighbours=(10,), gammas=(0.95,))
+                        neighbours=(10,), gammas=(0.95,), explores=(0.1,))  # explores: the live draws are checked
     model = train_model(make_traces(episodes, 7), world='pen', method='ppsr', dim=4, n_basis=342, n_obs_centres=12,
                         iters=60, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'pen.npz')

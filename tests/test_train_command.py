@@ -154,9 +154,15 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     p = model.meta['policy']
     assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
     assert p['rewards'] in ('paper', 'scaled') and p['neighbours'] == 4 and p['gamma'] == 0.9
-    # 3 state kinds x 2 reward schemes on the screening share, then the fixed k and gamma on all points
-    assert len(p['selection']['tried']) == 7
-    assert [t.get('points') for t in p['selection']['tried']] == ['screen'] * 6 + [None]
+    # 3 state kinds x 2 reward schemes on the screening share, then the fixed k and gamma on all points,
+    # then 4 exploration probabilities (the first, 0, is the previous run: measured once)
+    tried = p['selection']['tried']
+    assert len(tried) == 11
+    assert [t.get('points') for t in tried] == ['screen'] * 6 + [None] * 5
+    assert [t['explore'] for t in tried[7:]] == [0.0, 0.05, 0.1, 0.2]
+    assert tried[7]['mean_steps'] == tried[6]['mean_steps']
+    assert p['explore'] == min(tried[7:], key=lambda t: t['mean_steps'])['explore']
+    assert model.policy().explore == p['explore']
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
     for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous')):
@@ -167,6 +173,19 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
         dst = _rewrite(tmp_path / 'best.npz', tmp_path / f'bad_{key}.npz', meta_edit=edit)
         with pytest.raises(ModelError, match=f'policy {key} {bad!r} is not one of'):
             load_model(dst)
+    for bad in (1.0, -0.1, 'often'):
+        def edit_explore(meta: dict, bad: object = bad) -> None:
+            meta['policy']['explore'] = bad
+            meta.pop('model_id', None)
+
+        dst = _rewrite(tmp_path / 'best.npz', tmp_path / 'bad_explore.npz', meta_edit=edit_explore)
+        with pytest.raises(ModelError, match=r'policy explore .* is not a probability in \[0, 1\)'):
+            load_model(dst)
+    # the paper protocol fixes its own settings: a best-protocol setting beside it is refused
+    paper = _ppsr('train', str(ROOM), '--method', 'ppsr', '--out', str(tmp_path / 'paper'), '--protocol', 'paper',
+                  '--explore', '0.1', '--quiet')
+    assert paper.returncode == 2 and paper.stderr.count('\n') == 1, paper.stderr
+    assert '--explore: settings of the best protocol' in paper.stderr and not (tmp_path / 'paper.npz').exists()
 
 
 def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, Path], tmp_path: Path) -> None:

@@ -44,7 +44,7 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--protocol', choices=['paper', 'best'], default='best',
                        help="planning protocol: 'paper' (5000 training traces x 3 steps, recursive filter, the paper's "
                             "rewards, k 10, gamma 0.95) or 'best' (simulated walks from uniform starts, state kind, "
-                            "rewards, k and gamma chosen on selection starts) (default best)")
+                            "rewards, k, gamma and exploration chosen on selection starts) (default best)")
     train.add_argument('--plan-traces', type=COUNT, default=None,
                        help='traces for belief points (default 5000 paper; best: 60000 simulated walks)')
     train.add_argument('--plan-steps', type=COUNT, default=None, help='steps of each (default 3 paper, 5 best)')
@@ -56,6 +56,9 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                        help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10)')
     train.add_argument('--gamma', type=_number(0.0, 1.0, open_low=True, open_high=True), default=None,
                        help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
+    train.add_argument('--explore', type=_number(0.0, 1.0, open_high=True), default=None,
+                       help='probability of a random allowed action instead of the greedy one (paper 0; best: '
+                            'chosen from 0, 0.05, 0.1, 0.2)')
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
@@ -93,6 +96,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise UsageError(f'--out {out}: is a folder')
     _check_output(out, '--out')
+    fixed = [f'--{name}' for name in ('state', 'rewards', 'explore') if getattr(args, name) is not None]
+    if args.protocol == 'paper' and fixed and not args.no_plan:
+        raise UsageError(f'{", ".join(fixed)}: settings of the best protocol; the paper protocol fixes its own '
+                         '(recursive filter, the paper\'s rewards, greedy)')
     paths = [Path(b) for b in args.bags]
     world = args.world or _detect_world(paths)
     layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
@@ -122,7 +129,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         state = 'converged' if p['converged'] else 'NOT converged'
         print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
               f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
-              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}; value iteration {state} after '
+              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}, explore {p.get("explore", 0.0)}; '
+              f'value iteration {state} after '
               f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
     print(f'wrote {written} (model id {model.model_id})')
     return 0
@@ -150,8 +158,8 @@ def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: s
     k = args.k
     best = BestSettings(select_episodes=args.select_episodes)
     for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
-                         ('gammas', args.gamma)):
-        if value:
+                         ('gammas', args.gamma), ('explores', args.explore)):
+        if value is not None:
             setattr(best, field, (value,))
     stage_started = time.monotonic()
 
