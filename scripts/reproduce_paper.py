@@ -131,7 +131,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
                             report=lambda r: print(f'  {r["name"]:44s} mean {r["mean_steps"]:6.1f} success '
                                                    f'{r["success_rate"]:.1%} x opt {r["ratio_to_optimal"]:.2f}',
                                                    flush=True))
-    result.update(task=task, bag=bag)
+    result.update(task=task, bag=bag, commit=_commit())
     result['belief_quality'] = {name: belief_quality(m, layout, seed) for name, m in models if '_best_' in name}
     result['policies'] = {name: {k: v for k, v in m.meta['policy'].items() if k != 'selection'}
                           for name, m in models}
@@ -193,6 +193,20 @@ def main() -> None:
           + (f' on {args.scheduler}' if args.scheduler else ''), flush=True)
 
 
+def _commit() -> str:
+    """The commit the code ran at (``-dirty`` when the tracked files differed from it), or ``unknown``."""
+    import subprocess
+
+    try:
+        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(['git', 'diff', '--quiet', 'HEAD', '--', 'ppsr_ros', 'sim_nodes', 'scripts'],
+                               cwd=ROOT, timeout=10).returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
+    return head + ('-dirty' if dirty else '')
+
+
 def run_and_write(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> str:
     """One cell, written whole to ``<out>/<task>_seed<seed>.json`` (a task on a cluster)."""
     out = out_dir / f'{task}_seed{seed}.json'
@@ -230,6 +244,7 @@ def summarise(folder: Path = OUT) -> None:
         title = world.capitalize() + (f', {layout} layout' if len(get_world(world).layouts) > 1 else '')
         lines += [f'## {title} — {r0["episodes"]} starts, cap {r0["max_steps"]} steps, {len(runs)} training seed(s) '
                   f'({", ".join(str(r["seed"] - 100) for r in runs)})', '',
+                  _made_by(runs), '',
                   '| agent | protocol | state, rewards, k, gamma, explore | mean steps | success | x optimum |',
                   '| --- | --- | --- | --- | --- | --- |']
         for i, a in enumerate(r0['agents']):
@@ -285,6 +300,15 @@ def summarise(folder: Path = OUT) -> None:
         lines += [f'![{task}]({figure.name})', '']
     (folder / 'README.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {folder / "README.md"}')
+
+
+def _made_by(runs: list[dict]) -> str:
+    """Which code made a task's cells (older cells carry no commit: they predate exploration, greedy agents)."""
+    commits = [r.get('commit') for r in runs]
+    if not any(commits):
+        return 'Made before the exploration setting existed: every agent greedy (explore 0).'
+    return 'Made at commit ' + ', '.join(f'{c or "unknown"} (seed {r["seed"] - 100})' for c, r in zip(commits, runs,
+                                                                                                   strict=True)) + '.'
 
 
 def paired_all(runs: list[dict], proto: str, n_boot: int = 2000) -> tuple[float, float, float]:
