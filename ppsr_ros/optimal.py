@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -338,6 +339,8 @@ def cached_optimum(world: str, starts: FloatArray, *, layout: str = 'paper', max
         except (OSError, ValueError, KeyError, TypeError):
             pass
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(starts) // 16))
+    if multiprocessing.current_process().daemon:  # a Dask worker or a pool's worker may not start processes
+        n_workers = 1
     if n_workers == 1:
         steps, proven = optimum(world, starts, layout=layout, max_steps=max_steps)
     else:

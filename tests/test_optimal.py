@@ -120,6 +120,33 @@ def test_the_optimum_is_cached_per_start_set_and_does_not_depend_on_the_split(tm
     assert len(list((tmp_path / 'optimum').glob('*.json'))) == 2
 
 
+def _optimum_in_child(starts: np.ndarray, out) -> None:  # noqa: ANN001
+    try:
+        out.put(('ok', cached_optimum('room', starts, workers=2, cache=False)))
+    except BaseException as exc:  # noqa: BLE001 -- reported to the test
+        out.put(('error', repr(exc)))
+
+
+def test_the_optimum_is_solved_inside_a_daemonic_worker() -> None:
+    """A Dask worker (``reproduce_paper.py --scheduler``) is a daemonic process, which may not start a
+    pool of its own: the search then runs in the worker itself, with the same result."""
+    import multiprocessing
+
+    starts = get_world('room').make_env(32, layout='paper', seed=9).poses
+    ctx = multiprocessing.get_context('fork')
+    out = ctx.Queue()
+    child = ctx.Process(target=_optimum_in_child, args=(starts, out), daemon=True)
+    child.start()
+    try:
+        kind, got = out.get(timeout=300)
+    finally:
+        child.join(timeout=30)
+        if child.is_alive():
+            child.kill()
+    assert kind == 'ok', got
+    np.testing.assert_array_equal(got, room_optimum(starts))
+
+
 def test_a_search_given_up_leaves_a_true_interval() -> None:
     """With a tiny budget the exact searches stop early; what is left still brackets the optimum."""
     starts = get_world('room').make_env(12, layout='swapped', seed=4).poses

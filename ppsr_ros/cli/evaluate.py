@@ -22,7 +22,8 @@ def add_arguments(ev: argparse.ArgumentParser, worlds: list[str], layouts: list[
     ev.add_argument('models', nargs='+', metavar='MODEL', help='model files (.npz) written by ppsr train')
     ev.add_argument('--episodes', type=COUNT, default=1000,
                     help='random start poses (default 1000, a few seconds; the reported results use 10000)')
-    ev.add_argument('--seed', type=SEED, default=0, help='seed of the start poses, the sensor noise and the exploration draws (default 0)')
+    ev.add_argument('--seed', type=SEED, default=0,
+                    help='seed of the start poses, the sensor noise and the exploration draws (default 0)')
     ev.add_argument('--max-steps', type=COUNT, default=100, help='step cap per episode (default 100)')
     ev.add_argument('--layout', choices=layouts, default=None, help="default: the models' layout")
     ev.add_argument('--subsets', action='store_true',
