@@ -26,6 +26,7 @@ protocol chooses ``explore`` on selection starts, the paper's planner is greedy.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +58,12 @@ class Transitions:
 
     def __len__(self) -> int:
         return int(len(self.actions))
+
+
+@functools.lru_cache(maxsize=64)
+def _explore_keys(seed: int) -> tuple[np.uint64, np.uint64]:
+    """The exploration streams' keys of a seed (kept: deriving them costs more than a live step's look-up)."""
+    return stream_key(seed, EXPLORE_SALTS[0]), stream_key(seed, EXPLORE_SALTS[1])
 
 
 class _Lookup:
@@ -170,8 +177,9 @@ class Policy:
         if self.explore > 0.0 and episodes is not None:
             ids = np.asarray(episodes, np.int64).reshape(-1)
             steps = np.full(len(ids), int(step), np.int64)
-            coin = counter_uniform(stream_key(seed, EXPLORE_SALTS[0]), ids, steps)
-            pick = counter_integers(stream_key(seed, EXPLORE_SALTS[1]), ids, steps, len(self.allowed))
+            coin_key, pick_key = _explore_keys(int(seed))
+            coin = counter_uniform(coin_key, ids, steps)
+            pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
         return self.allowed[best], q[np.arange(len(q)), best]
 
