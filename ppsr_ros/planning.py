@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
-from sim_nodes.streams import counter_integers, counter_uniform, stream_key
+from sim_nodes.streams import counter_integers, counter_uniform, counter_word, stream_key
 
 __all__ = ['LOOKUP', 'Policy', 'Transitions', 'value_iteration']
 
@@ -178,8 +178,12 @@ class Policy:
             ids = np.asarray(episodes, np.int64).reshape(-1)
             steps = np.full(len(ids), int(step), np.int64)
             coin_key, pick_key = _explore_keys(int(seed))
-            coin = counter_uniform(coin_key, ids, steps)
-            pick = counter_integers(pick_key, ids, steps, len(self.allowed))
+            if len(ids) == 1:  # the live step: the same draws in Python integers
+                coin = np.array([counter_word(coin_key, ids[0], step) * 2.0**-53])
+                pick = np.array([int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))])
+            else:
+                coin = counter_uniform(coin_key, ids, steps)
+                pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
         return self.allowed[best], q[np.arange(len(q)), best]
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['counter_integers', 'counter_normal', 'counter_uniform', 'stream_key']
+__all__ = ['counter_integers', 'counter_normal', 'counter_uniform', 'counter_word', 'stream_key']
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -66,3 +66,20 @@ def counter_uniform(key: np.uint64, robots: NDArray[np.integer], draws: NDArray[
     """One uniform in ``[0, 1)`` (53 bits) per robot, a function of ``(key, robot, draw)`` only."""
     words = _bits(key, robots, draws, 1)[:, 0]
     return (words >> np.uint64(11)).astype(np.float64) * (1.0 / 2.0**53)
+
+
+_MASK = (1 << 64) - 1
+
+
+def _mix_int(z: int) -> int:
+    z = ((z ^ (z >> 30)) * int(_M1)) & _MASK
+    z = ((z ^ (z >> 27)) * int(_M2)) & _MASK
+    return z ^ (z >> 31)
+
+
+def counter_word(key: np.uint64, robot: int, draw: int) -> int:
+    """The 53-bit word of ``(key, robot, draw)`` that :func:`counter_uniform` and :func:`counter_integers`
+    turn into their draw, in Python integers: one row without numpy's per-call cost (the live runtime).
+    ``word * 2**-53`` is the uniform, ``int(word * (high / 2**53))`` the integer, bit for bit."""
+    z = int(key) ^ ((int(robot) * int(_ROBOT)) & _MASK) ^ ((int(draw) * int(_DRAW)) & _MASK)
+    return _mix_int(_mix_int(z)) >> 11
