@@ -26,6 +26,7 @@ protocol chooses ``explore`` on selection starts, the paper's planner is greedy.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -186,6 +187,10 @@ class Policy:
                 pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
         return self.allowed[best], q[np.arange(len(q)), best]
+
+    def with_explore(self, explore: float) -> Policy:
+        """A copy acting with exploration probability ``explore``: the same points and values, the look-up shared."""
+        return dataclasses.replace(self, explore=float(explore), _cache=self._cache)
 
     def require_converged(self) -> None:
         """Refuse a policy whose value iteration did not reach its tolerance.

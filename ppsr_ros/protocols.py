@@ -198,12 +198,12 @@ def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], fl
 
 def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transitions, world: str,
              c: dict[str, Any]) -> Policy:
-    """The policy of candidate ``c`` (planned once per experience, k and gamma), acting with its ``explore``."""
+    """The policy of candidate ``c`` (planned once per experience, k and gamma), acting with its ``explore``
+    (a copy: the plan kept in ``planned`` is never changed)."""
     key = (id(experience), c['neighbours'], c['gamma'])
     if key not in planned:
         planned[key] = plan(experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
-    planned[key].explore = float(c.get('explore', 0.0))
-    return planned[key]
+    return planned[key].with_explore(c.get('explore', 0.0))
 
 
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None

@@ -87,7 +87,12 @@ def test_exploration_is_a_function_of_seed_episode_and_step_alone() -> None:
     ids = np.arange(4000) + 7
     policy.explore = 0.0
     assert np.array_equal(policy.act(x, seed=3, episodes=ids, step=5)[0], greedy)  # explore 0: greedy
+    copy = policy.with_explore(0.3)  # a copy acting otherwise; the original is left greedy
+    assert policy.explore == 0.0 and copy.explore == 0.3 and copy._cache is policy._cache
+    assert np.array_equal(policy.act(x, seed=3, episodes=ids, step=5)[0], greedy)
+    copied = copy.act(x, seed=3, episodes=ids, step=5)[0]
     policy.explore = 0.3
+    assert np.array_equal(policy.act(x, seed=3, episodes=ids, step=5)[0], copied)
     assert np.array_equal(policy.act(x)[0], greedy)  # no episodes given (a warm-up call): greedy
     acts, values = policy.act(x, seed=3, episodes=ids, step=5)
     # a random pick among the 5 allowed actions differs from the greedy one 4 times in 5: 0.3 x 0.8
