@@ -276,7 +276,9 @@ def summarise(folder: Path = OUT) -> None:
             d = paired_all(runs, proto)
             lines.append(f'| {proto} | {d[0]:+.2f} | {d[1]:+.2f} .. {d[2]:+.2f} |')
         lines += ['', 'Belief quality (10-NN R² of the pose after 10 steps of held-out simulated walks; '
-                  'mean over seeds):', '', '| model | state | position R² | heading R² |', '| --- | --- | --- | --- |']
+                  'mean over seeds):', '',
+                  '| model | state | ' + ('angle R² | — |' if world == 'pen' else 'position R² | heading R² |'),
+                  '| --- | --- | --- | --- |']
         for name in r0['belief_quality']:
             method = name.split('_')[0]
             for kind in r0['belief_quality'][name]:
