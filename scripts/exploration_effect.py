@@ -7,10 +7,12 @@ exploring one on the same starts (by default the first ``--episodes`` of the eva
 of ``scripts/reproduce_paper.py``: seed 100 + the model's training seed), their paired difference with
 a 95 % bootstrap interval over the starts, and why the greedy agent fails. The room is deterministic
 (no pixel noise by default) and the ``window`` state is a function of the last ``k`` images alone: once
-an episode's last ``k`` images repeat a window it has been in, the greedy agent takes the same action
-again and repeats the cycle until the step cap. The script counts those *loops* (the greedy agent's
-failures whose image windows repeat) and checks the argument: a looping episode that reached the
-goal would be an error in it (the script stops). Prints one JSON line per model; ``--out`` also writes them.
+an episode is back at a pose it has been at, with the same last ``k`` images, the greedy agent takes
+the same actions again and repeats the cycle until the step cap. The script counts those *loops*
+among the greedy agent's failures (poses compared to 1e-9: a turn and its reverse need not return
+the same bits), and also the episodes whose window of images alone repeats (the state repeats, but the
+pose may differ: the 10x10 image does not fix it, so such an episode can still arrive). Prints one
+JSON line per model; ``--out`` also writes them.
 """
 
 from __future__ import annotations
@@ -30,17 +32,23 @@ from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.worlds import get_world  # noqa: E402
 
 
-def image_loops(world: str, layout: str, seed: int, taken: np.ndarray, k: int) -> np.ndarray:
-    """Per episode, whether the window of its last ``k`` images ever repeats an earlier one.
+def loops(world: str, layout: str, seed: int, taken: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode: whether the window of its last ``k`` images ever repeats an earlier one, and whether
+    that happens at a pose it has been at (to 1e-9) with the same window, i.e. a cycle of the greedy agent.
 
     Replays the recorded actions (``-1`` after the end) from the same starts; the window is padded
     with the first image early on, as the ``window`` state is.
     """
     n, cap = taken.shape
     env = get_world(world).make_env(n, layout=layout, seed=seed)
+
+    def pose(r: int) -> bytes:
+        return np.round(env.poses[r], 9).tobytes()
+
     frames = [[bytes(img)] * k for img in env.observe()]
-    seen: list[set[tuple[bytes, ...]]] = [{tuple(f)} for f in frames]
-    loops = np.zeros(n, bool)
+    windows: list[set[tuple[bytes, ...]]] = [{tuple(f)} for f in frames]
+    states: list[set[tuple[bytes, ...]]] = [{(*f, pose(r))} for r, f in enumerate(frames)]
+    window_repeats, cycles = np.zeros(n, bool), np.zeros(n, bool)
     for t in range(cap):
         rows = np.flatnonzero(taken[:, t] >= 0)
         if len(rows) == 0:
@@ -48,10 +56,12 @@ def image_loops(world: str, layout: str, seed: int, taken: np.ndarray, k: int) -
         images = env.step(taken[rows, t], rows=rows)
         for r, img in zip(rows, images, strict=True):
             frames[r] = frames[r][1:] + [bytes(img)]
-            window = tuple(frames[r])
-            loops[r] |= window in seen[r]
-            seen[r].add(window)
-    return loops
+            window, state = tuple(frames[r]), (*frames[r], pose(r))
+            window_repeats[r] |= window in windows[r]
+            cycles[r] |= state in states[r]
+            windows[r].add(window)
+            states[r].add(state)
+    return window_repeats, cycles
 
 
 def paired(a: np.ndarray, b: np.ndarray, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
@@ -81,15 +91,16 @@ def effect(path: str, episodes: int, seed: int | None) -> dict:
            'exploring': {'mean_steps': float(exploring.steps.mean()), 'success_rate': float(exploring.success.mean())},
            'paired_steps_exploring_minus_greedy': paired(greedy.steps, exploring.steps)}
     if model.state_kind == 'window':
-        loops = image_loops(world, layout, start_seed, taken, int(model.meta['k']))
-        if (loops & greedy.success).any():
-            raise SystemExit(f'exploration_effect: {path}: {int((loops & greedy.success).sum())} episodes repeated '
-                             'a window of images and still reached the goal: the loop argument does not hold')
+        window_repeats, cycles = loops(world, layout, start_seed, taken, int(model.meta['k']))
         failed = ~greedy.success
-        out['greedy_failures'] = {'count': int(failed.sum()), 'loops': int((loops & failed).sum()),
-                                  'loop_share': float((loops & failed).sum() / max(1, failed.sum())),
-                                  'exploring_succeeds_on_loops': float(exploring.success[loops].mean())
-                                  if loops.any() else None}
+        out['greedy'].update(
+            failures=int(failed.sum()), loops=int((cycles & failed).sum()),
+            loop_share_of_failures=float((cycles & failed).sum() / max(1, failed.sum())),
+            loops_that_arrived=int((cycles & greedy.success).sum()),  # 0 unless a pose repeat within 1e-9 is not one
+            window_repeats=int(window_repeats.sum()),
+            window_repeats_that_arrived=int((window_repeats & greedy.success).sum()))
+        out['exploring']['success_on_greedy_loops'] = (float(exploring.success[cycles & failed].mean())
+                                                       if (cycles & failed).any() else None)
     return out
 
 

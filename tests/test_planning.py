@@ -226,12 +226,12 @@ def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, 
 
 
 def test_a_repeated_window_of_images_is_a_loop() -> None:
-    """``scripts/exploration_effect.py`` counts a greedy failure as a loop when the window of the last
-    k images repeats: turning in place comes back after 24 turns of 15 degrees, turning back and forth
-    after 4 steps; a few turns one way, or back and forth for 3 steps (one image again, not a window),
+    """``scripts/exploration_effect.py`` counts a greedy failure as a loop when the pose and the window
+    of the last k images repeat: turning in place comes back after 24 turns of 15 degrees, turning back
+    and forth after 4 steps; a few turns one way, or back and forth for 3 steps (one image again, not a window),
     do not repeat."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'scripts'))
-    from exploration_effect import image_loops
+    from exploration_effect import loops
 
     taken = np.full((4, 40), -1, np.int64)
     taken[0] = 0                                  # -15 degrees in place, 40 times
@@ -239,6 +239,12 @@ def test_a_repeated_window_of_images_is_a_loop() -> None:
     taken[2, :3] = 0                              # three turns one way
     taken[3, :3] = [0, 2, 0]                      # the first image again, but not the window of three
     # starts of seed 0, where every 15 degree turn changes the image (near a wall some do not: a loop too)
-    loops = image_loops('room', 'paper', 0, taken, 3)
-    assert loops.tolist() == [True, True, False, False]
-    assert image_loops('room', 'paper', 0, taken[:, :20], 3).tolist() == [False, True, False, False]  # < 24 turns
+    windows, cycles = loops('room', 'paper', 0, taken, 3)
+    assert windows.tolist() == cycles.tolist() == [True, True, False, False]
+    windows, cycles = loops('room', 'paper', 0, taken[:, :20], 3)  # fewer than 24 turns
+    assert windows.tolist() == cycles.tolist() == [False, True, False, False]
+    # the fourth start of seed 5 sees the same image at two headings: one turn repeats its window, not its pose
+    one_turn = np.full((4, 5), -1, np.int64)
+    one_turn[3, 0] = 0
+    windows, cycles = loops('room', 'paper', 5, one_turn, 3)
+    assert windows.tolist() == [False, False, False, True] and not cycles.any()
