@@ -2,7 +2,7 @@
 
     python scripts/reproduce_paper.py --bag paper=BAG [--bag swapped=BAG] [--bag pen=BAG]
                                       [--seeds 0 1 2] [--episodes 10000] [--protocols paper best]
-    python scripts/reproduce_paper.py --summarise     # only rebuild results/evaluation/README.md
+    python scripts/reproduce_paper.py --summarise [FOLDER]  # only rebuild FOLDER/README.md (results/evaluation)
     python scripts/reproduce_paper.py ... --scheduler local:2   # the cells as tasks on a Dask cluster
 
 For each task (room layout, or ``pen``) and training seed: one spectral and one P-PSR model at
@@ -330,6 +330,6 @@ def paired_all(runs: list[dict], proto: str, n_boot: int = 2000) -> tuple[float,
 
 if __name__ == '__main__':
     if len(sys.argv) > 1 and sys.argv[1] == '--summarise':
-        summarise()
+        summarise(Path(sys.argv[2]) if len(sys.argv) > 2 else OUT)
     else:
         main()
