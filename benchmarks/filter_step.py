@@ -114,14 +114,16 @@ def main() -> None:
             i[0] += 1
             t = i[0] % len(walk)
             tracker.step(walk[t:t + 1], images[t:t + 1])
-            policy.act(tracker.states())
+            # as belief_runtime calls it: with its episode and step, so an exploring policy draws
+            policy.act(tracker.states(), seed=0, episodes=np.array([0]), step=i[0])
 
         live()
         t = timed(live, repeats)
         med = statistics.median(t) * 1e6
         rows.append({'figure': f'live step, state {kind}: tracker step + state + policy look-up '
                                f'(d={model.meta["dim"]}, {len(c)} centres, '
-                               f'{len(model.arrays["hist_centres"])} history centres)', 'unit': 'us',
+                               f'{len(model.arrays["hist_centres"])} history centres, explore {policy.explore})',
+                     'unit': 'us',
                      'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
                      'floor': statistics.median(floor_t) * 1e6,
                      'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
