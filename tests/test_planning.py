@@ -225,11 +225,11 @@ def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, 
     assert len(list((tmp_path / 'oracle').glob('*.npz'))) == 2 and not np.array_equal(other.points, planned.points)
 
 
-def test_a_repeated_window_of_images_is_a_loop() -> None:
+def test_a_loop_is_a_repeated_pose_with_the_same_window_of_images() -> None:
     """``scripts/exploration_effect.py`` counts a greedy failure as a loop when the pose and the window
     of the last k images repeat: turning in place comes back after 24 turns of 15 degrees, turning back
-    and forth after 4 steps; a few turns one way, or back and forth for 3 steps (one image again, not a window),
-    do not repeat."""
+    and forth after 4 steps; a few turns one way, or back and forth for 3 steps (one image again, not a
+    window), do not repeat; a window repeated at another pose is a window repeat, not a loop."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'scripts'))
     from exploration_effect import loops
 
