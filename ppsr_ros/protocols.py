@@ -13,8 +13,11 @@
     gamma = 0.9 on a screening share of the points (the first ``screen`` of the walks), then k in
     {4, 10} x gamma in {0.9, 0.95} on all of them, then the exploration probability in {0, 0.05,
     0.1, 0.2} (a uniformly random allowed action instead of the greedy one, :mod:`ppsr_ros.planning`).
-    The oracle gets the same budget and the same selection (rewards on the screening share, then k
-    and gamma, then exploration) on the true pose.
+    A grid whose best value is its last grows past it (k doubles up to 40, 1 - gamma halves while
+    gamma stays <= 0.99, the exploration steps on by its last step up to 0.5) until the best is
+    inside it or the cap is reached: a search that stops at its own edge has not found the best. A grid of one value
+    is a fixed setting and never grows. The oracle gets the same budget and the same selection
+    (rewards on the screening share, then k and gamma, then exploration) on the true pose.
 """
 
 from __future__ import annotations
@@ -131,6 +134,30 @@ class BestSettings:
     neighbours: tuple[int, ...] = (4, 10)
     gammas: tuple[float, ...] = (0.9, 0.95)
     explores: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
+    grow: bool = True  # a grid (two values or more) whose best is its last grows past it, up to the caps below
+    max_neighbours: int = 40
+    max_gamma: float = 0.99
+    max_explore: float = 0.5
+
+    def grown(self, axis: str, values: Sequence[float]) -> float | None:
+        """The value after ``values`` on ``axis`` (``neighbours``, ``gamma`` or ``explore``), or None at the cap."""
+        last = values[-1]
+        if axis == 'neighbours':
+            nxt: float = int(last) * 2
+            return nxt if nxt <= self.max_neighbours else None
+        if axis == 'gamma':
+            nxt = round(1.0 - (1.0 - last) / 2.0, 10)
+            return nxt if nxt <= self.max_gamma + 1e-12 else None
+        if axis == 'explore':
+            nxt = round(last + (last - values[-2]), 10)
+            return nxt if nxt <= self.max_explore + 1e-12 else None
+        raise ValueError(f'no grid {axis!r}')
+
+    def record(self) -> dict[str, Any]:
+        """The selection's settings as JSON (kept in a planned model's record)."""
+        return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
+                'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
+                'max_explore': self.max_explore}
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -178,10 +205,9 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], first: list[d
     chosen, tried = _select(first, lambda c: measured(c, True), report)
     for t in tried:
         t['points'] = 'screen'
-    second = [dict(chosen, neighbours=k, gamma=g) for k, g in itertools.product(cfg.neighbours, cfg.gammas)]
-    chosen, tried2 = _select(second, lambda c: measured(c, False), report)
-    third = [dict(chosen, explore=e) for e in cfg.explores]
-    chosen, tried3 = _select(third, lambda c: measured(c, False), report)
+    chosen, tried2 = _grid(chosen, {'neighbours': cfg.neighbours, 'gamma': cfg.gammas},
+                           lambda c: measured(c, False), cfg, report)
+    chosen, tried3 = _grid(chosen, {'explore': cfg.explores}, lambda c: measured(c, False), cfg, report)
     return chosen, tried + tried2 + tried3
 
 
@@ -192,8 +218,39 @@ def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], fl
         mean = run(c)
         tried.append({**c, 'mean_steps': mean})
         report(f'select {c}: {mean:.1f} steps')
+    return _best(tried), tried
+
+
+def _best(tried: list[dict[str, Any]]) -> dict[str, Any]:
+    """The candidate of fewest mean steps (the first of equals), without its figure."""
     best = min(tried, key=lambda r: r['mean_steps'])
-    return {k: v for k, v in best.items() if k != 'mean_steps'}, tried
+    return {k: v for k, v in best.items() if k != 'mean_steps'}
+
+
+def _grid(base: dict[str, Any], axes: dict[str, Sequence[float]], run: Callable[[dict[str, Any]], float],
+          cfg: BestSettings, report: Report) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Every combination of the axes' values on top of ``base`` (in grid order); then, while the best sits
+    on the last value of an axis of two values or more and ``cfg`` lets that axis grow, the combinations
+    of the grown grid not yet measured (:meth:`BestSettings.grown`)."""
+    grids = {name: list(values) for name, values in axes.items()}
+    tried: list[dict[str, Any]] = []
+    seen: set[tuple[float, ...]] = set()
+    while True:
+        for combo in itertools.product(*grids.values()):
+            if combo not in seen:
+                seen.add(combo)
+                c = dict(base, **dict(zip(grids, combo, strict=True)))
+                tried.append({**c, 'mean_steps': run(c)})
+                report(f'select {c}: {tried[-1]["mean_steps"]:.1f} steps')
+        best = _best(tried)
+        grew = False
+        for name, values in grids.items():
+            nxt = cfg.grown(name, values) if cfg.grow and len(values) > 1 and best[name] == values[-1] else None
+            if nxt is not None:
+                values.append(nxt)
+                grew = True
+        if not grew:
+            return best, tried
 
 
 def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transitions, world: str,
@@ -244,7 +301,7 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
     info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],
             'points': 'simulated walks from uniform starts', 'plan_traces': cfg.traces, 'plan_steps': cfg.steps,
             'selection': {'seed': SELECT_SEED + seed, 'episodes': cfg.select_episodes, 'screen': cfg.screen,
-                          'tried': tried}}
+                          'settings': cfg.record(), 'tried': tried}}
     return experience, policy, info
 
 

@@ -89,9 +89,8 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings) -> bool:
     if proto == 'paper':
         return True
     sel = p.get('selection') or {}
-    explored = [t['explore'] for t in sel.get('tried', []) if 'explore' in t]  # planned before exploration: no
     return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
-        and sel.get('screen') == best.screen and sorted(set(explored)) == sorted(set(best.explores))
+        and sel.get('screen') == best.screen and sel.get('settings') == best.record()  # none: an older selection
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:

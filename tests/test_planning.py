@@ -184,6 +184,46 @@ def test_evaluate_command_writes_the_json_report(small_room_model: Path, tmp_pat
     assert load_model(small_room_model).policy().converged
 
 
+def test_a_selection_grid_grows_past_its_edge_until_the_best_is_inside() -> None:
+    """The ``best`` selection's k x gamma and exploration grids: a best on the last value grows the grid
+    (k doubles, 1 - gamma halves, the exploration steps on) until the best is inside or the cap is
+    reached; a best inside, a grid of one value, or ``grow=False`` measure the grid alone."""
+    from ppsr_ros import protocols
+
+    def bowl(k0: float, g0: float) -> tuple[list[dict], object]:
+        seen: list[dict] = []
+
+        def run(c: dict) -> float:
+            seen.append(c)
+            return (np.log2(c['neighbours']) - np.log2(k0)) ** 2 + (np.log(1 - c['gamma']) - np.log(1 - g0)) ** 2
+        return seen, run
+
+    cfg = protocols.BestSettings()
+    axes = {'neighbours': cfg.neighbours, 'gamma': cfg.gammas}
+    seen, run = bowl(20, 0.975)          # the bowl's bottom is outside the grid (4, 10) x (0.9, 0.95)
+    best, tried = protocols._grid({'state': 'window'}, axes, run, cfg, lambda line: None)
+    assert (best['neighbours'], best['gamma']) == (20, 0.975) and best['state'] == 'window'
+    combos = [(c['neighbours'], c['gamma']) for c in seen]
+    assert len(combos) == len(set(combos)) == len(tried)          # each candidate measured once
+    assert {40, 0.9875} <= {x for c in combos for x in c}          # grown one past the best, then stopped
+    assert max(c[0] for c in combos) == 40 and max(c[1] for c in combos) == 0.9875
+    seen, run = bowl(1000, 0.9999)       # beyond the caps: stops at k 40, gamma 0.9875
+    best, _ = protocols._grid({}, axes, run, cfg, lambda line: None)
+    assert (best['neighbours'], best['gamma']) == (40, 0.9875)
+    seen, run = bowl(4, 0.9)             # the best inside (here on the first values): the grid alone
+    protocols._grid({}, axes, run, cfg, lambda line: None)
+    assert len(seen) == 4
+    seen, run = bowl(20, 0.975)
+    protocols._grid({}, {'neighbours': (10,), 'gamma': (0.95,)}, run, cfg, lambda line: None)
+    assert len(seen) == 1                # one value is a fixed setting
+    protocols._grid({}, axes, run, protocols.BestSettings(grow=False), lambda line: None)
+    assert len(seen) == 5
+    tries = []
+    best, _ = protocols._grid({}, {'explore': cfg.explores}, lambda c: tries.append(c['explore']) or -c['explore'],
+                              cfg, lambda line: None)
+    assert tries == [0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5] and best['explore'] == 0.5
+
+
 @pytest.mark.parametrize('protocol', ['paper', 'best'])
 def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, tmp_path: Path,
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
