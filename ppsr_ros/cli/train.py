@@ -53,12 +53,14 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
                        help='best: fix the reward scheme instead of choosing it')
     train.add_argument('--neighbours', type=COUNT, default=None,
-                       help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10)')
+                       help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10, grown to 20, 40 '
+                            'while the best is the largest)')
     train.add_argument('--gamma', type=_number(0.0, 1.0, open_low=True, open_high=True), default=None,
-                       help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95)')
+                       help='discount of the value iteration (paper 0.95; best: chosen from 0.9, 0.95, grown to 0.975, '
+                            '0.9875 while the best is the largest)')
     train.add_argument('--explore', type=_number(0.0, 1.0, open_high=True), default=None,
                        help='probability of a random allowed action instead of the greedy one (paper 0; best: '
-                            'chosen from 0, 0.05, 0.1, 0.2)')
+                            'chosen from 0, 0.05, 0.1, 0.2, grown by 0.1 to 0.5 while the best is the largest)')
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
