@@ -15,8 +15,8 @@
     0.1, 0.2} (a uniformly random allowed action instead of the greedy one, :mod:`ppsr_ros.planning`).
     A grid whose best value is its last grows past it (k doubles up to 40, 1 - gamma halves while
     gamma stays <= 0.99, the exploration steps on by its last step up to 0.5) until the best is
-    inside it or the cap is reached: a search that stops at its own edge has not found the best. A grid of one value
-    is a fixed setting and never grows. The oracle gets the same budget and the same selection
+    inside it or the cap is reached: a search that stops at its own edge has not found the best. A
+    grid of one value is a fixed setting and never grows. The oracle gets the same budget and the same selection
     (rewards on the screening share, then k and gamma, then exploration) on the true pose.
 """
 

@@ -288,3 +288,31 @@ def test_a_loop_is_a_repeated_pose_with_the_same_window_of_images() -> None:
     one_turn[3, 0] = 0
     windows, cycles = loops('room', 'paper', 5, one_turn, 3)
     assert windows.tolist() == [False, False, False, True] and not cycles.any()
+
+
+def test_train_help_names_the_selection_grids_and_their_growth() -> None:
+    """``ppsr train --help`` spells out the ``best`` grids and what they grow to; it must say what
+    :class:`BestSettings` does (the CLI does not import it to build its options)."""
+    import argparse
+
+    from ppsr_ros import protocols
+    from ppsr_ros.cli.train import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, ['room', 'pen'], ['paper', 'swapped'])
+    helps = {a.dest: ' '.join((a.help or '').split()) for a in parser._actions}
+    cfg = protocols.BestSettings()
+
+    def text(v: float) -> str:
+        return f'{v:g}'
+
+    for dest, values in (('neighbours', cfg.neighbours), ('gamma', cfg.gammas), ('explore', cfg.explores)):
+        grid, grown = list(values), []
+        while (nxt := cfg.grown(dest, grid)) is not None:
+            grid.append(nxt)
+            grown.append(nxt)
+        assert 'chosen from ' + ', '.join(text(v) for v in values) in helps[dest], (dest, helps[dest])
+        if dest == 'explore':   # a constant step: its size and the cap
+            assert f'by {text(grown[0] - values[-1])} to {text(grown[-1])}' in helps[dest], helps[dest]
+        else:
+            assert 'grown to ' + ', '.join(text(v) for v in grown) in helps[dest], (dest, helps[dest])

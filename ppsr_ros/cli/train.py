@@ -52,6 +52,8 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                        help='best: fix the state kind instead of choosing it')
     train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
                        help='best: fix the reward scheme instead of choosing it')
+    # The grids below are BestSettings' (ppsr_ros.protocols, imported only when training runs, to keep
+    # `ppsr --help` fast); tests/test_planning.py checks that these texts name its values.
     train.add_argument('--neighbours', type=COUNT, default=None,
                        help='k of the nearest-neighbour look-up (paper 10; best: chosen from 4, 10, grown to 20, 40 '
                             'while the best is the largest)')
