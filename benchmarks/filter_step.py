@@ -109,13 +109,21 @@ def main() -> None:
     for kind in STATE_KINDS:
         tracker = StateTracker.from_model(model, kind)
         tracker.start(images[:1])
+        parts = {'tracker step': [], 'state': [], 'policy look-up': []}
 
-        def live(tracker: StateTracker = tracker) -> None:
+        def live(tracker: StateTracker = tracker, parts: dict = parts) -> None:
             i[0] += 1
             t = i[0] % len(walk)
+            t0 = time.perf_counter()
             tracker.step(walk[t:t + 1], images[t:t + 1])
+            t1 = time.perf_counter()
+            x = tracker.states()
+            t2 = time.perf_counter()
             # as belief_runtime calls it: with its episode and step, so an exploring policy draws
-            policy.act(tracker.states(), seed=0, episodes=np.array([0]), step=i[0])
+            policy.act(x, seed=0, episodes=np.array([0]), step=i[0])
+            t3 = time.perf_counter()
+            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+                parts[name].append(dt)
 
         live()
         t = timed(live, repeats)
@@ -128,8 +136,46 @@ def main() -> None:
                      'floor': statistics.median(floor_t) * 1e6,
                      'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
-                     'command': 'python benchmarks/filter_step.py', 'stages_us': {}})
+                     'command': 'python benchmarks/filter_step.py',
+                     'stages_us': {k: statistics.median(v[1:]) * 1e6 for k, v in parts.items()}})
+    rows.append(window_sizes(repeats, statistics.median(floor_t) * 1e6))
     write('filter_step', rows)
+
+
+def window_sizes(repeats: int, floor_us: float) -> dict:
+    """The window state's own arithmetic for one live row at several history-map sizes (random values).
+
+    The state is ``embedding . phi_H(h)``: the logits of ``h`` against every history centre (the
+    fixed-order row kernel ``belief_runtime`` uses), their ``exp`` and the embedding. This says which
+    map (centres x stacked observation values) fits the 50 us target beside a look-up, without
+    planning anything; the sizes other than the models' own (2000 x 900) are not trained models.
+    """
+    from ppsr_ros import _kernels
+
+    rng = np.random.default_rng(0)
+    out = {}
+    for centres, values in ((2000, 900), (1000, 900), (500, 900), (2000, 300), (500, 300), (500, 150),
+                            (250, 90)):
+        ct = rng.random((values, centres))
+        c2 = rng.random(centres)
+        emb = rng.random((centres + 1, 5))
+        h = rng.random((1, values))
+
+        def state(h: np.ndarray = h, ct: np.ndarray = ct, c2: np.ndarray = c2, emb: np.ndarray = emb) -> None:
+            logit, top = _kernels.logits(h, ct, c2, with_max=True)
+            phi = np.empty((1, len(emb)))
+            phi[:, 0] = 1.0
+            phi[:, 1:] = np.exp(logit + top[:, None])
+            _kernels.matvec_rows(phi, emb)
+
+        state()
+        out[f'{centres} x {values}'] = statistics.median(timed(state, max(50, repeats // 4))) * 1e6
+    own = out['2000 x 900']
+    return {'figure': 'window state alone, one row, by history map (centres x stacked values; random values)',
+            'unit': 'us', 'median': own, 'floor': floor_us,
+            'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
+            'ratio_to_floor': own / floor_us, 'target': '<= 50 us median (with the look-up)',
+            'command': 'python benchmarks/filter_step.py', 'stages_us': out}
 
 
 if __name__ == '__main__':

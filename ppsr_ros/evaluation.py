@@ -90,8 +90,9 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         record_actions: also return the ``(episodes, max_steps)`` actions taken (-1 after the end).
         starts: ``(episodes, state_dim)`` start states; random from ``seed`` when omitted.
         noise: the sensors' noise; the world's default when omitted.
-        timings: when given, seconds spent per stage are added to it: ``decide`` (policy look-up),
-            ``simulate`` (dynamics and sensing), ``reward`` and ``filter``.
+        timings: when given, seconds spent per stage are added to it: ``state`` (the planner's state
+            from what the tracker holds), ``decide`` (policy look-up), ``simulate`` (dynamics and
+            sensing), ``reward`` and ``filter`` (the tracker's step).
         first_id: the id of the first episode: episode ``i``'s sensor noise and random actions are
             functions of the seed and its id alone (:mod:`sim_nodes.streams`), so a share of the starts
             run elsewhere with their ids (:func:`evaluate_sharded`) has the outcomes they have here.
@@ -133,6 +134,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         else:
             assert policy is not None and tracker is not None
             x = tracker.states(rows)
+            clock.lap('state')
             actions, _ = policy.act(x if cols is None else x[:, cols], seed=seed, episodes=env.ids[rows], step=t)
         if taken is not None:
             taken[rows, t] = actions
