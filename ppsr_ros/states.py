@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = ['STATE_KINDS', 'StateTracker']
 
 STATE_KINDS = ('recursive', 'window-filter', 'window')
+_WINDOW_ROWS = 256  # rows of the window state computed at once (benchmarks/evaluation_time.py)
 FloatArray = NDArray[np.float64]
 
 
@@ -156,13 +157,19 @@ class StateTracker:
                 f.resets += int((bad & valid).sum())
                 b = np.where(valid[:, None], nxt, b)
             return b
-        h = self._obs[idx].reshape(len(idx), -1)
-        logit, top = _kernels.logits(h, self._hct, self._hc2, with_max=True)
-        h2 = (h * h).sum(axis=1) * self._h_scale
-        phi = np.empty((len(idx), logit.shape[1] + 1))
-        phi[:, 0] = 1.0
-        phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
-        return _kernels.matvec_rows(phi, self._emb_t)
+        # in shares of _WINDOW_ROWS rows: each row's state is computed alone whatever the share, and a
+        # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
+        out = np.empty((len(idx), self._emb_t.shape[1]))
+        for lo in range(0, len(idx), _WINDOW_ROWS):
+            share = idx[lo:lo + _WINDOW_ROWS]
+            h = self._obs[share].reshape(len(share), -1)
+            logit, top = _kernels.logits(h, self._hct, self._hc2, with_max=True)
+            h2 = (h * h).sum(axis=1) * self._h_scale
+            phi = np.empty((len(share), logit.shape[1] + 1))
+            phi[:, 0] = 1.0
+            phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
+            out[lo:lo + len(share)] = _kernels.matvec_rows(phi, self._emb_t)
+        return out
 
     def _check(self, obs: FloatArray) -> FloatArray:
         obs = np.asarray(obs, np.float64)

@@ -35,6 +35,20 @@ def test_one_live_row_equals_its_batch_row_bit_for_bit(small_room_model: Path, w
         np.testing.assert_array_equal(_track(StateTracker.from_model(model, kind), one, 5)[0], batch[i])
 
 
+def test_window_state_in_shares_equals_it_at_once(small_room_model: Path, walks, monkeypatch) -> None:
+    """The window state is computed a share of rows at a time; the shares' edges change no bit, in any row order."""
+    from ppsr_ros import states
+
+    model = load_model(small_room_model)
+    whole = _track(StateTracker.from_model(model, 'window'), walks, 5)
+    tracker = StateTracker.from_model(model, 'window')
+    _track(tracker, walks, 5)
+    rows = np.array([11, 0, 7, 3, 3, 9, 1])
+    monkeypatch.setattr(states, '_WINDOW_ROWS', 5)  # 12 rows: shares of 5, 5 and 2; the 7 picked: 5 and 2
+    np.testing.assert_array_equal(tracker.states(), whole)
+    np.testing.assert_array_equal(tracker.states(rows), whole[rows])
+
+
 def test_window_state_is_the_models_history_map(small_room_model: Path, walks) -> None:
     model = load_model(small_room_model)
     k = int(model.meta['k'])
