@@ -145,28 +145,24 @@ def main() -> None:
 def window_sizes(repeats: int, floor_us: float) -> dict:
     """The window state's own arithmetic for one live row at several history-map sizes (random values).
 
-    The state is ``embedding . phi_H(h)``: the logits of ``h`` against every history centre (the
-    fixed-order row kernel ``belief_runtime`` uses), their ``exp`` and the embedding. This says which
-    map (centres x stacked observation values) fits the 50 us target beside a look-up, without
-    planning anything; the sizes other than the models' own (2000 x 900) are not trained models.
+    :func:`ppsr_ros.states.window_states`, the function ``belief_runtime``'s tracker calls: the
+    logits of ``h`` against every history centre (the fixed-order row kernel), their ``exp`` and the
+    embedding. This says which map (centres x stacked observation values) fits the 50 us target,
+    without planning anything; the sizes other than the models' own (2000 x 900) are not trained models.
     """
-    from ppsr_ros import _kernels
+    from ppsr_ros.states import window_states
 
     rng = np.random.default_rng(0)
     out = {}
     for centres, values in ((2000, 900), (1000, 900), (500, 900), (2000, 300), (500, 300), (500, 150),
                             (250, 90)):
-        ct = rng.random((values, centres))
+        ct = rng.random((values, centres)) / values
         c2 = rng.random(centres)
         emb = rng.random((centres + 1, 5))
         h = rng.random((1, values))
 
         def state(h: np.ndarray = h, ct: np.ndarray = ct, c2: np.ndarray = c2, emb: np.ndarray = emb) -> None:
-            logit, top = _kernels.logits(h, ct, c2, with_max=True)
-            phi = np.empty((1, len(emb)))
-            phi[:, 0] = 1.0
-            phi[:, 1:] = np.exp(logit + top[:, None])
-            _kernels.matvec_rows(phi, emb)
+            window_states(h, ct, c2, 0.5, emb)
 
         state()
         out[f'{centres} x {values}'] = statistics.median(timed(state, max(50, repeats // 4))) * 1e6

@@ -35,11 +35,26 @@ from ppsr_ros.learning import BeliefFilter
 if TYPE_CHECKING:
     from ppsr_ros.model import PsrModel
 
-__all__ = ['STATE_KINDS', 'StateTracker']
+__all__ = ['STATE_KINDS', 'StateTracker', 'window_states']
 
 STATE_KINDS = ('recursive', 'window-filter', 'window')
 _WINDOW_ROWS = 256  # rows of the window state computed at once (benchmarks/evaluation_time.py)
 FloatArray = NDArray[np.float64]
+
+
+def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: float, emb_t: FloatArray) -> FloatArray:
+    """The ``window`` state of each row of stacked observations ``h`` ``(n, k D)``: ``embedding . phi_H(h)``.
+
+    ``hct`` is the history centres transposed over the bandwidth squared, ``hc2`` their squared norms
+    and ``h_scale`` ``1 / (2 sigma^2)`` (the halves of the squared distance), ``emb_t`` the embedding
+    transposed ``(n_H + 1, d)``. Each row is computed alone, in a fixed order (:mod:`ppsr_ros._kernels`).
+    """
+    logit, top = _kernels.logits(h, hct, hc2, with_max=True)
+    h2 = (h * h).sum(axis=1) * h_scale
+    phi = np.empty((len(h), logit.shape[1] + 1))
+    phi[:, 0] = 1.0
+    phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
+    return _kernels.matvec_rows(phi, emb_t)
 
 
 class StateTracker:
@@ -162,13 +177,8 @@ class StateTracker:
         out = np.empty((len(idx), self._emb_t.shape[1]))
         for lo in range(0, len(idx), _WINDOW_ROWS):
             share = idx[lo:lo + _WINDOW_ROWS]
-            h = self._obs[share].reshape(len(share), -1)
-            logit, top = _kernels.logits(h, self._hct, self._hc2, with_max=True)
-            h2 = (h * h).sum(axis=1) * self._h_scale
-            phi = np.empty((len(share), logit.shape[1] + 1))
-            phi[:, 0] = 1.0
-            phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
-            out[lo:lo + len(share)] = _kernels.matvec_rows(phi, self._emb_t)
+            out[lo:lo + len(share)] = window_states(self._obs[share].reshape(len(share), -1), self._hct, self._hc2,
+                                                    self._h_scale, self._emb_t)
         return out
 
     def _check(self, obs: FloatArray) -> FloatArray:
