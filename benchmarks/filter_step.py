@@ -103,13 +103,14 @@ def main() -> None:
                      'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py', 'stages_us': stages})
-    # one live step of each state kind (ppsr_ros.states): the tracker's step, its state, the look-up
+    # one live step of each state kind (ppsr_ros.states), as belief_runtime takes it: the tracker's step, its
+    # state and the look-up (the image's wait), then, once the action is out, the next state's prepared share
     from ppsr_ros.states import STATE_KINDS, StateTracker
 
     for kind in STATE_KINDS:
         tracker = StateTracker.from_model(model, kind)
         tracker.start(images[:1])
-        parts = {'tracker step': [], 'state': [], 'policy look-up': []}
+        parts = {'tracker step': [], 'state': [], 'policy look-up': [], 'prepare next (after the action)': []}
 
         def live(tracker: StateTracker = tracker, parts: dict = parts) -> None:
             i[0] += 1
@@ -122,15 +123,20 @@ def main() -> None:
             # as belief_runtime calls it: with its episode and step, so an exploring policy draws
             policy.act(x, seed=0, episodes=np.array([0]), step=i[0])
             t3 = time.perf_counter()
-            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+            tracker.prepare()
+            t4 = time.perf_counter()
+            for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
                 parts[name].append(dt)
 
         live()
-        t = timed(live, repeats)
+        timed(live, repeats)
+        t = [a + b + c for a, b, c in zip(*(parts[n][1:] for n in ('tracker step', 'state', 'policy look-up')),
+                                          strict=True)]
         med = statistics.median(t) * 1e6
         rows.append({'figure': f'live step, state {kind}: tracker step + state + policy look-up '
                                f'(d={model.meta["dim"]}, {len(c)} centres, '
-                               f'{len(model.arrays["hist_centres"])} history centres, explore {policy.explore})',
+                               f'{len(model.arrays["hist_centres"])} history centres, explore {policy.explore}; '
+                               'the next state prepared after the action, apart)',
                      'unit': 'us',
                      'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
                      'floor': statistics.median(floor_t) * 1e6,

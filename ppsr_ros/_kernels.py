@@ -6,7 +6,9 @@ points, and in numpy it was a few dozen calls on tiny arrays whose overhead was 
 live runtime (one row) and the vectorised evaluation (many rows) must compute the same beliefs
 and actions bit for bit, and a BLAS matrix-vector product does not round like a row of a
 matrix-matrix product. Every row here is computed by one row function in a fixed order, whatever
-the batch; the batch entry points only spread rows over threads. numpy's elementwise ``exp`` and
+the batch; the batch entry points only spread rows over threads, and for one live row the columns of a big
+product (the window state) or the actions' searches (the look-up) -- no sum's order depends on how the
+work is spread. numpy's elementwise ``exp`` and
 row sums sit in between (they too do not depend on the batch).
 
 The k-NN is exact. Each action's points form a k-d tree (median splits along the widest
@@ -25,7 +27,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ['Index', 'filter_one', 'filter_rows', 'logits', 'matvec_rows', 'neighbours', 'q_values']
+__all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'matvec_rows', 'neighbours', 'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -34,36 +36,47 @@ _STACK = 256  # nodes a search holds at once: at most 2 per level of a tree far 
 
 # -- filter (Eq. 15) -----------------------------------------------------------------------------
 @nb.njit(**_JIT)
-def _logits_rows(obs, ct, c2, out, tops, lo, hi):  # noqa: ANN001, ANN202
-    """``out[r] = obs[r] @ ct - c2``, less its maximum ``tops[r]``, for rows ``lo..hi-1``; each sum in column order.
+def _dots_rows(obs, ct, out, lo, hi, j_lo, j_hi, resume):  # noqa: ANN001, ANN202
+    """``out[r, j] (+)= obs[r] @ ct[:, j]``, rows ``lo..hi-1``, columns ``j_lo..j_hi-1``, each sum in row order of ct.
 
-    The order of the additions within a row does not depend on how many rows are computed
-    together, so one row alone (the live step) and a block of rows (the evaluation) agree bit for
-    bit, which a BLAS matrix-vector and matrix-matrix product do not. Eight columns per pass keep
-    the accumulators in cache (the additions stay in order).
+    From 0, or continuing the sums already in ``out`` with ``resume``: the sums over a window's
+    first values then over the rest are the sums over all of it, bit for bit. The order of the
+    additions within an entry does not depend on how many rows or columns are computed together,
+    so one row alone (the live step) and a block of rows (the evaluation) agree bit for bit, which a
+    BLAS matrix-vector and matrix-matrix product do not. Eight rows of ``ct`` per pass keep the
+    accumulators in cache (the additions stay in order).
     """
-    n_in, n_out = ct.shape
-    for r in range(lo, hi):
-        for j in range(n_out):
-            out[r, j] = 0.0
+    n_in = ct.shape[0]
+    w = j_hi - j_lo
+    if not resume:
+        for r in range(lo, hi):
+            for j in range(j_lo, j_hi):
+                out[r, j] = 0.0
+    # the columns as views indexed from 0: with the offset inside the index the loops ran at half the speed
     n8 = n_in - n_in % 8
     for p in range(0, n8, 8):
-        c0, c1, c2_, c3 = ct[p], ct[p + 1], ct[p + 2], ct[p + 3]
-        c4, c5, c6, c7 = ct[p + 4], ct[p + 5], ct[p + 6], ct[p + 7]
+        c0, c1, c2_, c3 = ct[p, j_lo:j_hi], ct[p + 1, j_lo:j_hi], ct[p + 2, j_lo:j_hi], ct[p + 3, j_lo:j_hi]
+        c4, c5, c6, c7 = ct[p + 4, j_lo:j_hi], ct[p + 5, j_lo:j_hi], ct[p + 6, j_lo:j_hi], ct[p + 7, j_lo:j_hi]
         for r in range(lo, hi):
             x0, x1, x2, x3 = obs[r, p], obs[r, p + 1], obs[r, p + 2], obs[r, p + 3]
             x4, x5, x6, x7 = obs[r, p + 4], obs[r, p + 5], obs[r, p + 6], obs[r, p + 7]
-            o = out[r]
-            for j in range(n_out):
+            o = out[r, j_lo:j_hi]
+            for j in range(w):
                 o[j] = (((((((o[j] + x0 * c0[j]) + x1 * c1[j]) + x2 * c2_[j]) + x3 * c3[j]) + x4 * c4[j])
                          + x5 * c5[j]) + x6 * c6[j]) + x7 * c7[j]
     for p in range(n8, n_in):
-        row = ct[p]
+        row = ct[p, j_lo:j_hi]
         for r in range(lo, hi):
             x = obs[r, p]
-            o = out[r]
-            for j in range(n_out):
+            o = out[r, j_lo:j_hi]
+            for j in range(w):
                 o[j] += x * row[j]
+
+
+@nb.njit(**_JIT)
+def _less_top(out, c2, tops, lo, hi):  # noqa: ANN001, ANN202
+    """``out[r] -= c2``, then less its maximum ``tops[r]``, for rows ``lo..hi-1``."""
+    n_out = out.shape[1]
     for r in range(lo, hi):
         top = -np.inf
         for j in range(n_out):
@@ -74,26 +87,79 @@ def _logits_rows(obs, ct, c2, out, tops, lo, hi):  # noqa: ANN001, ANN202
         tops[r] = top
 
 
+@nb.njit(**_JIT)
+def _logits_rows(obs, ct, c2, out, tops, lo, hi, resume):  # noqa: ANN001, ANN202
+    """``out[r] = obs[r] @ ct - c2`` less its maximum ``tops[r]`` for rows ``lo..hi-1`` (:func:`_dots_rows`)."""
+    _dots_rows(obs, ct, out, lo, hi, 0, ct.shape[1], resume)
+    _less_top(out, c2, tops, lo, hi)
+
+
 @nb.njit(parallel=True, **_JIT)
-def _logits_parallel(obs, ct, c2, out, tops, block):  # noqa: ANN001, ANN202
+def _logits_parallel(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, ANN202
     n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
-        _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block))
+        _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block), resume)
 
 
-def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False
+@nb.njit(parallel=True, **_JIT)
+def _dots_columns_parallel(obs, ct, out, width, resume):  # noqa: ANN001, ANN202
+    """:func:`_dots_rows` for every row, the columns spread over threads in blocks of ``width`` (a few rows)."""
+    n_out = ct.shape[1]
+    for b in nb.prange((n_out + width - 1) // width):
+        _dots_rows(obs, ct, out, 0, obs.shape[0], b * width, min(n_out, (b + 1) * width), resume)
+
+
+_SPLIT_COLUMNS = 1 << 18  # multiply-adds from which a few rows' columns are spread over threads, one block
+# each (benchmarks/filter_step.py; narrower blocks read ct in short strided runs and were slower: 256 columns of
+# 2000 took 541 us against 333 for 1000 with 2 threads, one row of 900 values)
+
+
+def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> None:
+    """``out (+)= obs @ ct`` (:func:`_dots_rows`), rows over threads in a batch, columns for a few big rows."""
+    if len(obs) > 8:
+        _logits_parallel_dots(obs, ct, out, 8, resume)
+    elif len(obs) * ct.size >= _SPLIT_COLUMNS:  # the live window state: both cores on its one row
+        _dots_columns_parallel(obs, ct, out, -(-ct.shape[1] // nb.get_num_threads()), resume)
+    else:
+        _dots_rows(obs, ct, out, 0, len(obs), 0, ct.shape[1], resume)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _logits_parallel_dots(obs, ct, out, block, resume):  # noqa: ANN001, ANN202
+    n = obs.shape[0]
+    for b in nb.prange((n + block - 1) // block):
+        _dots_rows(obs, ct, out, b * block, min(n, (b + 1) * block), 0, ct.shape[1], resume)
+
+
+def dots(obs: np.ndarray, ct: np.ndarray, acc: np.ndarray | None = None) -> np.ndarray:
+    """``obs @ ct`` in a fixed order (each sum over ``ct``'s rows in order), continuing the sums ``acc`` when given.
+
+    ``dots(x[:, m:], ct[m:], dots(x[:, :m], ct[:m]))`` equals ``dots(x, ct)`` bit for bit: the live
+    runtime sums a window's older observations before the newest one comes (:meth:`StateTracker.prepare
+    <ppsr_ros.states.StateTracker.prepare>`).
+    """
+    obs = np.ascontiguousarray(obs, dtype=np.float64)
+    out = np.zeros((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
+    _dots(obs, ct, out, acc is not None)
+    return out
+
+
+def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False, acc: np.ndarray | None = None
            ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """``obs @ ct - c2`` for ``(N, D)`` observations, less each row's maximum, in a fixed order.
 
-    With ``with_max``, also each row's maximum (what was subtracted). See :func:`_logits_rows`.
+    With ``with_max``, also each row's maximum (what was subtracted). With ``acc``, the sums continue
+    from it (:func:`dots`: ``obs`` and ``ct`` are then the values and rows not summed yet). See
+    :func:`_dots_rows`.
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64)
-    out = np.empty((len(obs), ct.shape[1]))
     tops = np.empty(len(obs))
     if len(obs) > 8:
-        _logits_parallel(obs, ct, c2, out, tops, 8)
+        out = np.empty((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
+        _logits_parallel(obs, ct, c2, out, tops, 8, acc is not None)
     else:
-        _logits_rows(obs, ct, c2, out, tops, 0, len(obs))
+        out = dots(obs, ct, acc)
+        _less_top(out, c2, tops, 0, len(obs))
     return (out, tops) if with_max else out
 
 
@@ -314,41 +380,76 @@ def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q,
 
 
 @nb.njit(**_JIT)
-def _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf):  # noqa: ANN001, ANN202
-    """Neighbours and their weights (multiplicity, the farthest counted fractionally) for one belief."""
-    points_t, order, left, right, first, last, box_lo, box_hi, roots = index
-    d, n = points_t.shape
+def _query(belief, scale, limit):  # noqa: ANN001, ANN202
+    """The belief as the points are stored: divided by ``scale``, clipped to ``+-limit``."""
+    d = belief.shape[0]
     q = np.empty(d)
     for c in range(d):
         q[c] = min(max(belief[c] / scale[c], -limit), limit)
+    return q
+
+
+@nb.njit(**_JIT)
+def _action_row(index, counts, kk, a, k, q, nn, take, dist, stack, gaps, buf):  # noqa: ANN001, ANN202
+    """Action ``a``'s neighbours of the stored query ``q`` and their weights (multiplicity, the farthest counted
+    fractionally)."""
+    points_t, order, left, right, first, last, box_lo, box_hi, roots = index
+    n = points_t.shape[1]
+    _nearest(points_t, order, left, right, first, last, box_lo, box_hi, roots[a], q, k, nn, dist, stack, gaps, buf)
+    before = 0.0
+    for t in range(k):
+        m = counts[nn[t]] if nn[t] < n else 0.0
+        x = min(max(kk[a] - before, 0.0), m)
+        take[t] = x / kk[a] if kk[a] > 0 else 0.0
+        before += m
+
+
+@nb.njit(**_JIT)
+def _action_q(counts, kk, a, k, values, nn, take):  # noqa: ANN001, ANN202
+    """Action ``a``'s Q: the weighted mean value of its neighbours (``-inf`` without transitions)."""
+    if kk[a] <= 0:
+        return -np.inf
+    n = counts.shape[0]
+    s = 0.0
+    for t in range(k):
+        if nn[t] < n:
+            s += take[t] * values[nn[t]]
+    return s
+
+
+@nb.njit(**_JIT)
+def _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf):  # noqa: ANN001, ANN202
+    """Neighbours and their weights (multiplicity, the farthest counted fractionally) for one belief."""
+    q = _query(belief, scale, limit)
     dist = np.empty(k)
     stack = np.empty(_STACK, np.intp)
     gaps = np.empty(_STACK)
     for j in range(queried.shape[0]):
-        a = queried[j]
-        _nearest(points_t, order, left, right, first, last, box_lo, box_hi, roots[a], q, k, nn[j], dist, stack,
-                 gaps, buf)
-        before = 0.0
-        for t in range(k):
-            m = counts[nn[j, t]] if nn[j, t] < n else 0.0
-            x = min(max(kk[a] - before, 0.0), m)
-            take[j, t] = x / kk[a] if kk[a] > 0 else 0.0
-            before += m
+        _action_row(index, counts, kk, queried[j], k, q, nn[j], take[j], dist, stack, gaps, buf)
 
 
 @nb.njit(**_JIT)
 def _q_row(index, counts, kk, queried, k, values, belief, scale, limit, q, nn, take, buf):  # noqa: ANN001, ANN202
     _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf)
-    n = counts.shape[0]
     for j in range(queried.shape[0]):
-        if kk[queried[j]] <= 0:
-            q[j] = -np.inf
-            continue
-        s = 0.0
-        for t in range(k):
-            if nn[j, t] < n:
-                s += take[j, t] * values[nn[j, t]]
-        q[j] = s
+        q[j] = _action_q(counts, kk, queried[j], k, values, nn[j], take[j])
+
+
+@nb.njit(parallel=True, **_JIT)
+def _q_one_parallel(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, chunks):  # noqa: ANN001, ANN202
+    """One belief (the live step): its actions' searches spread over threads; the same Q values as :func:`_q_rows`."""
+    query = _query(beliefs[0], scale, limit)
+    for j in nb.prange(queried.shape[0]):
+        nn = np.empty(k, np.intp)
+        take = np.empty(k)
+        _action_row(index, counts, kk, queried[j], k, query, nn, take, np.empty(k), np.empty(_STACK, np.intp),
+                    np.empty(_STACK), np.empty(LEAF))
+        q[0, j] = _action_q(counts, kk, queried[j], k, values, nn, take)
+    j_best = 0
+    for j in range(1, queried.shape[0]):
+        if q[0, j] > q[0, j_best]:
+            j_best = j
+    best[0] = j_best
 
 
 @nb.njit(**_JIT)
@@ -384,6 +485,9 @@ def _neighbours_parallel(index, counts, kk, queried, k, beliefs, scale, limit, n
     for n in nb.prange(beliefs.shape[0]):
         buf = np.empty(LEAF)
         _row(index, counts, kk, queried, k, beliefs[n], scale, limit, nn[n], take[n], buf)
+
+
+_SPLIT_ACTIONS = 1 << 14  # belief points from which one belief's actions are searched on several threads
 
 
 class Index:
@@ -424,6 +528,8 @@ def q_values(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarr
     args = (index.arrays, counts, kk, queried, k, values, beliefs, scale, limit, q, best)
     if len(beliefs) > 16:
         _q_parallel(*args, 8 * nb.get_num_threads())
+    elif len(beliefs) == 1 and len(queried) > 1 and index.n >= _SPLIT_ACTIONS:  # the live step
+        _q_one_parallel(*args, 1)
     else:
         _q_serial(*args, 1)
     return q, best

@@ -26,7 +26,10 @@ stepping), up to ``observation_retries`` times; then the episode ends as failed.
 and reported.
 
 Filtering and the policy look-up run on a worker thread fed by a bounded queue; the executor thread
-only validates and hands over (STYLE item 4).
+only validates and hands over (STYLE item 4). Once an action is out, the worker sums the part of the
+next state that the observations it already has determine (``StateTracker.prepare``: two thirds of the
+window state's arithmetic at k = 3), so the next image waits only for its own share; the state is the
+same bit for bit.
 """
 
 from __future__ import annotations
@@ -145,8 +148,9 @@ class RuntimeNode(LifecycleNode):
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._reset_episode_state()
-        # (hand-off to the worker, filter + look-up, building and publishing the action) in seconds, for the stop report
-        self._timing: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=10000)
+        # (hand-off to the worker, filter + look-up, building and publishing the action, preparing the next
+        # state once the action is out) in seconds, for the stop report
+        self._timing: collections.deque[tuple[float, float, float, float]] = collections.deque(maxlen=10000)
         self.diagnostics = Diagnostics(self, self.report, warn=('rejected.', 'diverged', 'resent', 'filter_resets'),
                                        error=('timed_out',))
         self._autostart = bool(self.get_parameter('autostart').value)
@@ -222,6 +226,7 @@ class RuntimeNode(LifecycleNode):
         except ModelError as exc:
             raise PpsrError(str(exc)) from exc
         warm.start(np.zeros((1, self.obs_dim)))
+        warm.prepare()
         warm.step(np.zeros(1, np.int64), np.zeros((1, self.obs_dim)))
         self.policy.act(warm.states())
         self.tracker = self.model.make_tracker()
@@ -445,12 +450,13 @@ class RuntimeNode(LifecycleNode):
 
     def _decide(self, episode: int, step: int, obs: np.ndarray, goal: bool, queued: float) -> None:
         started = time.perf_counter()
+        tracker = self.tracker
         resets = self.filter.resets
         if step == 0:
-            self.tracker.start(obs[None, :])
+            tracker.start(obs[None, :])
         else:
-            self.tracker.step(np.array([self._last_action]), obs[None, :])
-        state = self.tracker.states()
+            tracker.step(np.array([self._last_action]), obs[None, :])
+        state = tracker.states()
         ok = self.filter.resets == resets
         if not ok:
             self.diverged += 1
@@ -465,10 +471,14 @@ class RuntimeNode(LifecycleNode):
             action, value = self.policy.act(state, seed=self.seed, episodes=np.array([self.done_episodes]), step=step)
             decided = time.perf_counter()
             decision = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0])
-            if self._active:
-                self._timing.append((started - queued, decided - started, self._emit(*decision)))
-            else:  # paused: sent on the next activate
+            published = self._emit(*decision) if self._active else None
+            if published is None:  # paused: sent on the next activate
                 self._held = decision
+        # the action is out: sum what the next window already holds, so that its image waits only for its own share
+        prepared = time.perf_counter()
+        tracker.prepare()
+        if published is not None:
+            self._timing.append((started - queued, decided - started, published, time.perf_counter() - prepared))
 
     def _emit(self, episode: int, step: int, index: int, value: float, state: np.ndarray) -> float:
         """Publish the action for ``step + 1`` (then its belief) and wait for its observation; holds the lock.
@@ -509,7 +519,8 @@ class RuntimeNode(LifecycleNode):
             t = np.asarray(timing) * 1e6
             out['median_us'] = {'hand_off': round(float(np.median(t[:, 0])), 1),
                                 'filter_lookup': round(float(np.median(t[:, 1])), 1),
-                                'action_publish': round(float(np.median(t[:, 2])), 1)}
+                                'action_publish': round(float(np.median(t[:, 2])), 1),
+                                'prepare_next': round(float(np.median(t[:, 3])), 1)}
         return out
 
     def stop(self) -> None:

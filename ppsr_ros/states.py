@@ -42,14 +42,20 @@ _WINDOW_ROWS = 256  # rows of the window state computed at once (benchmarks/eval
 FloatArray = NDArray[np.float64]
 
 
-def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: float, emb_t: FloatArray) -> FloatArray:
+def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: float, emb_t: FloatArray,
+                  acc: FloatArray | None = None, done: int = 0) -> FloatArray:
     """The ``window`` state of each row of stacked observations ``h`` ``(n, k D)``: ``embedding . phi_H(h)``.
 
     ``hct`` is the history centres transposed over the bandwidth squared, ``hc2`` their squared norms
     and ``h_scale`` ``1 / (2 sigma^2)`` (the halves of the squared distance), ``emb_t`` the embedding
     transposed ``(n_H + 1, d)``. Each row is computed alone, in a fixed order (:mod:`ppsr_ros._kernels`).
+    ``acc``: the sums ``h[:, :done] @ hct[:done]`` already formed (:func:`ppsr_ros._kernels.dots`); the
+    rest is summed on from them, which gives the state bit for bit as summing at once.
     """
-    logit, top = _kernels.logits(h, hct, hc2, with_max=True)
+    if acc is None:
+        logit, top = _kernels.logits(h, hct, hc2, with_max=True)
+    else:
+        logit, top = _kernels.logits(h[:, done:], hct[done:], hc2, with_max=True, acc=acc)
     h2 = (h * h).sum(axis=1) * h_scale
     phi = np.empty((len(h), logit.shape[1] + 1))
     phi[:, 0] = 1.0
@@ -133,6 +139,26 @@ class StateTracker:
             self._count = np.full(n, self.k if self.pad_action is not None else 0, np.int64)
         else:
             self._obs = np.repeat(obs[:, None, :], self.k, axis=1)
+            self._ahead = np.zeros(n, np.int8)  # 1: prepared for the next window, 2: for this one
+            self._acc: FloatArray | None = None
+
+    def prepare(self, rows: NDArray[np.intp] | None = None) -> None:
+        """Sum, for the ``window`` state of the episodes ``rows``, what their next window holds already.
+
+        The next window's older ``k - 1`` observations are known before its newest one comes; their
+        share of the history kernel's sums (two thirds of the state's arithmetic at ``k = 3``) is formed
+        here, and :meth:`states` after the next :meth:`step` sums on from it, bit for bit as at once.
+        The live runtime calls it once its action is out, so that the next image waits only for its
+        own share. It keeps ``n`` rows of history-centre sums. Other kinds and ``k = 1``: nothing to do.
+        """
+        if self.kind != 'window' or self.k == 1:
+            return
+        idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
+        m = (self.k - 1) * self.obs_dim
+        if self._acc is None:
+            self._acc = np.zeros((self.n, self._hct.shape[1]))
+        self._acc[idx] = _kernels.dots(self._obs[idx, 1:].reshape(len(idx), m), self._hct[:m])
+        self._ahead[idx] = 1
 
     def step(self, actions: NDArray[np.integer], obs: FloatArray, rows: NDArray[np.intp] | None = None) -> None:
         """Condition the episodes ``rows`` (all when omitted) on the action taken and what followed."""
@@ -153,6 +179,7 @@ class StateTracker:
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
         else:
             self._obs[idx] = np.concatenate([self._obs[idx, 1:], obs[:, None, :]], axis=1)
+            self._ahead[idx] = np.where(self._ahead[idx] == 1, 2, 0)
 
     def states(self, rows: NDArray[np.intp] | None = None) -> FloatArray:
         """``(len(rows), d)`` states of the episodes ``rows`` (all when omitted)."""
@@ -175,10 +202,15 @@ class StateTracker:
         # in shares of _WINDOW_ROWS rows: each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
         out = np.empty((len(idx), self._emb_t.shape[1]))
-        for lo in range(0, len(idx), _WINDOW_ROWS):
-            share = idx[lo:lo + _WINDOW_ROWS]
-            out[lo:lo + len(share)] = window_states(self._obs[share].reshape(len(share), -1), self._hct, self._hc2,
-                                                    self._h_scale, self._emb_t)
+        ready = self._ahead[idx] == 2  # prepared: only the newest observation's share is left to sum
+        done = (self.k - 1) * self.obs_dim
+        for part in (np.flatnonzero(~ready), np.flatnonzero(ready)):
+            for lo in range(0, len(part), _WINDOW_ROWS):
+                at = part[lo:lo + _WINDOW_ROWS]
+                share = idx[at]
+                acc = None if self._acc is None or not ready[at[0]] else self._acc[share]
+                out[at] = window_states(self._obs[share].reshape(len(share), -1), self._hct, self._hc2,
+                                        self._h_scale, self._emb_t, acc, done)
         return out
 
     def _check(self, obs: FloatArray) -> FloatArray:

@@ -70,6 +70,31 @@ def test_few_points_and_unseen_actions() -> None:
     assert policy.act(np.array([[0.5], [6.0]]))[0].tolist() == [0, 0]
 
 
+def test_one_beliefs_q_values_equal_its_batch_row_bit_for_bit() -> None:
+    """One belief among many points is searched an action per thread (the live step); a batch row by row: the
+    same Q values and choices, bit for bit, and they are the means over the exact neighbours."""
+    rng = np.random.default_rng(11)
+    n_actions, k, n = 4, 7, 20000
+    assert n >= _kernels._SPLIT_ACTIONS
+    actions = np.sort(rng.integers(0, n_actions, size=n))
+    actions[actions == 2] = 1  # action 2 never seen: -inf
+    points, values = rng.normal(size=(n, 3)), rng.normal(size=n)
+    index, _ = _index(points, actions, n_actions)
+    counts = np.ones(n)
+    kk = np.array([k if (actions == a).any() else 0.0 for a in range(n_actions)])
+    queried = np.arange(n_actions)
+    beliefs = rng.normal(size=(40, 3))
+    q_all, best_all = _kernels.q_values(index, counts, kk, queried, k, values, beliefs, np.ones(3), 1e9)
+    for i in (0, 17, 39):
+        q_one, best_one = _kernels.q_values(index, counts, kk, queried, k, values, beliefs[i:i + 1], np.ones(3), 1e9)
+        np.testing.assert_array_equal(q_one[0], q_all[i])
+        assert best_one[0] == best_all[i] == int(np.argmax(q_all[i]))
+        for a in (0, 1, 3):
+            want = values[_reference_neighbours(points, actions, beliefs[i], a, k)].mean()
+            assert q_one[0, a] == pytest.approx(want, rel=1e-12)
+        assert q_one[0, 2] == -np.inf
+
+
 def test_filter_single_steps_equal_the_batch_bit_for_bit() -> None:
     """The runtime's one-row updates and the evaluation's batches: the same beliefs over a long run."""
     rng = np.random.default_rng(3)
@@ -96,3 +121,30 @@ def test_filter_single_steps_equal_the_batch_bit_for_bit() -> None:
         assert np.allclose(f.belief, v / (beta_inf @ v), rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match='action out of range'):
         f.update(3, o)
+
+
+def _reference_dots(x: np.ndarray, ct: np.ndarray) -> np.ndarray:
+    """``x @ ct`` with each sum formed over ``ct``'s rows in order, one rounding per product and per addition."""
+    acc = np.zeros((len(x), ct.shape[1]))
+    for p in range(ct.shape[0]):
+        acc = acc + x[:, p:p + 1] * ct[p]
+    return acc
+
+
+@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 512), (2, 900, 301), (20, 37, 70)])
+def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
+    """Serial, rows over threads and columns over threads (one big row): all the in-order sums, bit for bit;
+    summing on from the sums over the first values gives the same bits as summing at once."""
+    rng = np.random.default_rng(rows * 1000 + n_in)
+    x, ct = rng.normal(size=(rows, n_in)), rng.normal(size=(n_in, n_out))
+    want = _reference_dots(x, ct)
+    np.testing.assert_array_equal(_kernels.dots(x, ct), want)
+    for m in (1, n_in // 3, n_in - 1):  # a cut inside a pass of eight rows, too
+        np.testing.assert_array_equal(_kernels.dots(x[:, m:], ct[m:], _kernels.dots(x[:, :m], ct[:m])), want)
+    c2 = rng.normal(size=n_out)
+    logit, top = _kernels.logits(x, ct, c2, with_max=True)
+    np.testing.assert_array_equal(top, (want - c2).max(1))
+    np.testing.assert_array_equal(logit, (want - c2) - top[:, None])
+    resumed, top2 = _kernels.logits(x[:, 2:], ct[2:], c2, with_max=True, acc=_kernels.dots(x[:, :2], ct[:2]))
+    np.testing.assert_array_equal(resumed, logit)
+    np.testing.assert_array_equal(top2, top)

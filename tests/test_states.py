@@ -49,6 +49,33 @@ def test_window_state_in_shares_equals_it_at_once(small_room_model: Path, walks,
     np.testing.assert_array_equal(tracker.states(rows), whole[rows])
 
 
+def test_prepared_window_state_equals_it_at_once(small_room_model: Path, walks) -> None:
+    """``prepare`` sums the next window's older observations ahead; the state after the next step is the same bit
+    for bit, in a batch and in one live row, and a prepared sum is never used for any other window."""
+    model = load_model(small_room_model)
+    plain, ahead = StateTracker.from_model(model, 'window'), StateTracker.from_model(model, 'window')
+    one = StateTracker.from_model(model, 'window')
+    for t in (plain, ahead):
+        t.start(walks.observations[:, 0])
+    one.start(walks.observations[:1, 0])
+    for s in range(5):
+        if s != 2:  # a step without a prepare before it
+            ahead.prepare()
+            one.prepare()
+        if s == 3:
+            np.testing.assert_array_equal(ahead.states(), plain.states())  # prepared, not stepped yet
+        plain.step(walks.actions[:, s], walks.observations[:, s + 1])
+        ahead.step(walks.actions[:, s], walks.observations[:, s + 1])
+        one.step(walks.actions[:1, s], walks.observations[:1, s + 1])
+        np.testing.assert_array_equal(ahead.states(), plain.states())
+        np.testing.assert_array_equal(one.states()[0], plain.states()[0])
+    ahead.prepare(np.array([4, 1]))  # some rows; the others then step twice on one stale sum
+    for s in (0, 1):
+        plain.step(walks.actions[:, s], walks.observations[:, s + 1])
+        ahead.step(walks.actions[:, s], walks.observations[:, s + 1])
+        np.testing.assert_array_equal(ahead.states(), plain.states())
+
+
 def test_window_state_is_the_models_history_map(small_room_model: Path, walks) -> None:
     model = load_model(small_room_model)
     k = int(model.meta['k'])
