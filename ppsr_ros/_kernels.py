@@ -101,6 +101,11 @@ def _logits_parallel(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, AN
         _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block), resume)
 
 
+@nb.njit(**_JIT)
+def _logits_serial(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, ANN202
+    _logits_rows(obs, ct, c2, out, tops, 0, obs.shape[0], resume)
+
+
 @nb.njit(parallel=True, **_JIT)
 def _dots_columns_parallel(obs, ct, out, width, resume):  # noqa: ANN001, ANN202
     """:func:`_dots_rows` for every row, the columns spread over threads in blocks of ``width`` (a few rows)."""
@@ -154,9 +159,10 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = 
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     tops = np.empty(len(obs))
-    if len(obs) > 8:
+    if len(obs) > 8 or (acc is None and len(obs) * ct.size < _SPLIT_COLUMNS):  # one call: the filter's live step
         out = np.empty((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
-        _logits_parallel(obs, ct, c2, out, tops, 8, acc is not None)
+        run = _logits_parallel if len(obs) > 8 else _logits_serial
+        run(obs, ct, c2, out, tops, 8, acc is not None)
     else:
         out = dots(obs, ct, acc)
         _less_top(out, c2, tops, 0, len(obs))
