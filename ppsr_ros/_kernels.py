@@ -6,10 +6,10 @@ points, and in numpy it was a few dozen calls on tiny arrays whose overhead was 
 live runtime (one row) and the vectorised evaluation (many rows) must compute the same beliefs
 and actions bit for bit, and a BLAS matrix-vector product does not round like a row of a
 matrix-matrix product. Every row here is computed by one row function in a fixed order, whatever
-the batch; the batch entry points only spread rows over threads, and for one live row the columns of a big
-product (the window state) or the actions' searches (the look-up) -- no sum's order depends on how the
-work is spread. numpy's elementwise ``exp`` and
-row sums sit in between (they too do not depend on the batch).
+the batch; the batch entry points only spread rows over threads, and for one live row the columns
+of a big product (the window state) or the actions' searches (the look-up): no sum's order depends
+on how the work is spread. numpy's elementwise ``exp`` and row sums sit in between (they too do not
+depend on the batch).
 
 The k-NN is exact. Each action's points form a k-d tree (median splits along the widest
 coordinate, leaves of 32), searched depth first, the nearer child first, opening a node only while
@@ -122,7 +122,7 @@ _SPLIT_COLUMNS = 1 << 18  # multiply-adds from which a few rows' columns are spr
 def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> None:
     """``out (+)= obs @ ct`` (:func:`_dots_rows`), rows over threads in a batch, columns for a few big rows."""
     if len(obs) > 8:
-        _logits_parallel_dots(obs, ct, out, 8, resume)
+        _dots_parallel(obs, ct, out, 8, resume)
     elif len(obs) * ct.size >= _SPLIT_COLUMNS:  # the live window state: both cores on its one row
         _dots_columns_parallel(obs, ct, out, -(-ct.shape[1] // nb.get_num_threads()), resume)
     else:
@@ -130,7 +130,7 @@ def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> Non
 
 
 @nb.njit(parallel=True, **_JIT)
-def _logits_parallel_dots(obs, ct, out, block, resume):  # noqa: ANN001, ANN202
+def _dots_parallel(obs, ct, out, block, resume):  # noqa: ANN001, ANN202
     n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
         _dots_rows(obs, ct, out, b * block, min(n, (b + 1) * block), 0, ct.shape[1], resume)
