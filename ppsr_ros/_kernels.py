@@ -117,6 +117,7 @@ def _dots_columns_parallel(obs, ct, out, width, resume):  # noqa: ANN001, ANN202
 _SPLIT_COLUMNS = 1 << 18  # multiply-adds from which a few rows' columns are spread over threads, one block
 # each (benchmarks/filter_step.py; narrower blocks read ct in short strided runs and were slower: 256 columns of
 # 2000 took 541 us against 333 for 1000 with 2 threads, one row of 900 values)
+_MIN_COLUMNS = 512  # and no block narrower than this, however many cores
 
 
 def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> None:
@@ -124,7 +125,7 @@ def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> Non
     if len(obs) > 8:
         _dots_parallel(obs, ct, out, 8, resume)
     elif len(obs) * ct.size >= _SPLIT_COLUMNS:  # the live window state: both cores on its one row
-        _dots_columns_parallel(obs, ct, out, -(-ct.shape[1] // nb.get_num_threads()), resume)
+        _dots_columns_parallel(obs, ct, out, max(_MIN_COLUMNS, -(-ct.shape[1] // nb.get_num_threads())), resume)
     else:
         _dots_rows(obs, ct, out, 0, len(obs), 0, ct.shape[1], resume)
 

@@ -131,7 +131,7 @@ def _reference_dots(x: np.ndarray, ct: np.ndarray) -> np.ndarray:
     return acc
 
 
-@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 512), (2, 900, 301), (20, 37, 70)])
+@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 1500), (2, 900, 301), (20, 37, 70)])
 def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
     """Serial, rows over threads and columns over threads (one big row): all the in-order sums, bit for bit;
     summing on from the sums over the first values gives the same bits as summing at once."""
