@@ -6,6 +6,11 @@ The agent is a P-PSR model (d = 5, 2000 basis functions, 500 centres) trained on
 sample bag (or ``--model``), on the state its policy was planned on. Floor, in the same run: the
 simulator alone (10,000 rooms stepped and rendered for the same number of steps by random actions),
 which any closed-loop evaluation has to pay.
+
+With a ``window``-state model a second row says what the fixed summation order costs: the same
+episodes once more with the history kernel's product by BLAS (numpy's matrix product, float64:
+the same state to rounding, but not summed in the order one live row is, so the live path would no
+longer equal a batch row bit for bit), and how many episodes then take any other action.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -45,8 +52,8 @@ def main() -> None:
     for _ in range(repeats):
         stages: dict[str, float] = {}
         t = time.perf_counter()
-        stats, _ = evaluate_agent('belief', policy=model.policy(), tracker=model.make_tracker(), timings=stages,
-                                  **common)
+        stats, taken = evaluate_agent('belief', policy=model.policy(), tracker=model.make_tracker(), timings=stages,
+                                      record_actions=True, **common)
         runs.append(time.perf_counter() - t)
         all_stages.append(stages)
         t = time.perf_counter()
@@ -55,14 +62,50 @@ def main() -> None:
     agent_s, floor_s = statistics.median(runs), statistics.median(floors)
     stages = all_stages[runs.index(sorted(runs)[len(runs) // 2])]  # those of the median run
     steps = int(stats.steps.sum())
-    write('evaluation_time', [{
+    rows = [{
         'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (state {model.state_kind}, '
                   f'{len(model.policy().actions)} belief points, cap {args.max_steps} steps)',
         'unit': 's', 'median': agent_s, 'spread': [min(runs), max(runs)], 'runs': runs, 'agent_steps': steps,
         'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
         'command': 'python benchmarks/evaluation_time.py',
-        'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}])
+        'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}]
+    if model.state_kind == 'window':
+        rows.append(blas_row(model, common, taken, agent_s, floor_s))
+    write('evaluation_time', rows)
+
+
+def _blas_window_states(h: np.ndarray, hct: np.ndarray, hc2: np.ndarray, h_scale: float, emb_t: np.ndarray,
+                        acc: np.ndarray | None = None, done: int = 0) -> np.ndarray:
+    """:func:`ppsr_ros.states.window_states` with its products by BLAS (``acc`` unused: nothing is prepared offline)."""
+    h2 = (h * h).sum(axis=1) * h_scale
+    phi = np.empty((len(h), hct.shape[1] + 1))
+    phi[:, 0] = 1.0
+    phi[:, 1:] = np.exp(h @ hct - hc2 - h2[:, None])
+    return phi @ emb_t
+
+
+def blas_row(model, common: dict, taken: np.ndarray, exact_s: float, floor_s: float) -> dict:  # noqa: ANN001
+    """The window state by BLAS on the same episodes: its time and the episodes whose actions differ."""
+    from ppsr_ros import states
+
+    kept, states.window_states = states.window_states, _blas_window_states
+    try:
+        stages: dict[str, float] = {}
+        t = time.perf_counter()
+        _, other = evaluate_agent('belief', policy=model.policy(), tracker=model.make_tracker(), timings=stages,
+                                  record_actions=True, **common)
+        took = time.perf_counter() - t
+    finally:
+        states.window_states = kept
+    differ = int((other != taken).any(axis=1).sum())
+    return {'figure': f'the same evaluation with the window state by BLAS (float64, not the live order): '
+                      f'{differ} of {len(taken)} episodes take any other action; fixed order {exact_s:.1f} s',
+            'unit': 's', 'median': took, 'floor': floor_s,
+            'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
+            'ratio_to_floor': took / floor_s, 'target': '<= 30 s for 10,000 episodes (what the fixed order costs)',
+            'command': 'python benchmarks/evaluation_time.py', 'episodes_differing': differ,
+            'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}
 
 
 if __name__ == '__main__':
