@@ -30,8 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import bench_model, write  # noqa: E402
 
+from ppsr_ros import _kernels  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
+
+FLOOR_WHAT = 'the same episodes with the random agent (simulation and rendering only)'
 
 
 def main() -> None:
@@ -66,30 +69,47 @@ def main() -> None:
         'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (state {model.state_kind}, '
                   f'{len(model.policy().actions)} belief points, cap {args.max_steps} steps)',
         'unit': 's', 'median': agent_s, 'spread': [min(runs), max(runs)], 'runs': runs, 'agent_steps': steps,
-        'floor': floor_s, 'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
+        'floor': floor_s, 'floor_what': FLOOR_WHAT,
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
         'command': 'python benchmarks/evaluation_time.py',
-        'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}]
+        'stages_s': _stages(stages)}]
     if model.state_kind == 'window':
         rows.append(blas_row(model, common, taken, agent_s, floor_s))
     write('evaluation_time', rows)
 
 
-def _blas_window_states(h: np.ndarray, hct: np.ndarray, hc2: np.ndarray, h_scale: float, emb_t: np.ndarray,
-                        acc: np.ndarray | None = None, done: int = 0) -> np.ndarray:
-    """:func:`ppsr_ros.states.window_states` with its products by BLAS (``acc`` unused: nothing is prepared offline)."""
-    h2 = (h * h).sum(axis=1) * h_scale
-    phi = np.empty((len(h), hct.shape[1] + 1))
-    phi[:, 0] = 1.0
-    phi[:, 1:] = np.exp(h @ hct - hc2 - h2[:, None])
-    return phi @ emb_t
+class _BlasKernels:
+    """:mod:`ppsr_ros._kernels` with the logits and the row products by BLAS (numpy's float64 matrix product).
+
+    Put in for :mod:`ppsr_ros.states`' kernels, so that the state is ``window_states`` itself with its
+    products summed in BLAS's order (the fixed-order embedding product beside BLAS threads cost 10 s more).
+    """
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        return getattr(_kernels, name)
+
+    @staticmethod
+    def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False,
+               acc: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        out = obs @ ct - c2 if acc is None else acc + obs @ ct - c2
+        top = out.max(axis=1)
+        out -= top[:, None]
+        return (out, top) if with_max else out
+
+    @staticmethod
+    def matvec_rows(x: np.ndarray, mt: np.ndarray) -> np.ndarray:
+        return x @ mt
+
+
+def _stages(stages: dict[str, float]) -> dict[str, float]:
+    return {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}
 
 
 def blas_row(model, common: dict, taken: np.ndarray, exact_s: float, floor_s: float) -> dict:  # noqa: ANN001
     """The window state by BLAS on the same episodes: its time and the episodes whose actions differ."""
     from ppsr_ros import states
 
-    kept, states.window_states = states.window_states, _blas_window_states
+    kept, states._kernels = states._kernels, _BlasKernels()
     try:
         stages: dict[str, float] = {}
         t = time.perf_counter()
@@ -97,15 +117,15 @@ def blas_row(model, common: dict, taken: np.ndarray, exact_s: float, floor_s: fl
                                   record_actions=True, **common)
         took = time.perf_counter() - t
     finally:
-        states.window_states = kept
+        states._kernels = kept
     differ = int((other != taken).any(axis=1).sum())
     return {'figure': f'the same evaluation with the window state by BLAS (float64, not the live order): '
                       f'{differ} of {len(taken)} episodes take any other action; fixed order {exact_s:.1f} s',
             'unit': 's', 'median': took, 'floor': floor_s,
-            'floor_what': 'the same episodes with the random agent (simulation and rendering only)',
+            'floor_what': FLOOR_WHAT,
             'ratio_to_floor': took / floor_s, 'target': '<= 30 s for 10,000 episodes (what the fixed order costs)',
             'command': 'python benchmarks/evaluation_time.py', 'episodes_differing': differ,
-            'stages_s': {k: round(v, 2) for k, v in sorted(stages.items(), key=lambda kv: -kv[1])}}
+            'stages_s': _stages(stages)}
 
 
 if __name__ == '__main__':

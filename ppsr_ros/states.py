@@ -204,11 +204,11 @@ class StateTracker:
         out = np.empty((len(idx), self._emb_t.shape[1]))
         ready = self._ahead[idx] == 2  # prepared: only the newest observation's share is left to sum
         done = (self.k - 1) * self.obs_dim
-        for part in (np.flatnonzero(~ready), np.flatnonzero(ready)):
+        for part, prepared in ((np.flatnonzero(~ready), False), (np.flatnonzero(ready), True)):
             for lo in range(0, len(part), _WINDOW_ROWS):
                 at = part[lo:lo + _WINDOW_ROWS]
                 share = idx[at]
-                acc = None if self._acc is None or not ready[at[0]] else self._acc[share]
+                acc = self._acc[share] if prepared else None
                 out[at] = window_states(self._obs[share].reshape(len(share), -1), self._hct, self._hc2,
                                         self._h_scale, self._emb_t, acc, done)
         return out
