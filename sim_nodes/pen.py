@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_nodes.streams import counter_normal, stream_key
+from sim_nodes.streams import ObservationNoise
 
 __all__ = ['ALIAS', 'FINGERS', 'GOAL', 'N_ACTIONS', 'PUSHES', 'TAXELS', 'PenEnv', 'PenWorld', 'rewards']
 
@@ -117,17 +117,12 @@ class PenEnv:
     """
 
     def __init__(self, n: int = 1, *, seed: int | None = 0, noise: float = 0.02, first_id: int = 0) -> None:
-        if n < 1:
-            raise ValueError(f'n must be >= 1, got {n}')
-        if noise < 0 or not np.isfinite(noise):
-            raise ValueError(f'noise must be finite and >= 0, got {noise}')
+        self._noise = ObservationNoise(n, seed=seed, noise=noise, first_id=first_id)
         self.world = PenWorld()
         self.n = n
-        self.noise = float(noise)
+        self.noise = self._noise.sd
+        self.ids = self._noise.ids
         self._rng = np.random.default_rng(seed)
-        self._noise_key = stream_key(seed, 1)  # robot i's t-th observation: a function of (seed, i, t)
-        self.ids = first_id + np.arange(n, dtype=np.int64)
-        self._draws = np.zeros(n, dtype=np.int64)
         self.angles = self.world.sample_angles(self._rng, n)
         self.collided = np.zeros(n, dtype=bool)
 
@@ -169,6 +164,4 @@ class PenEnv:
         clean = self.world.pressures(self.angles[idx])
         if self.noise == 0.0:
             return clean
-        noise = counter_normal(self._noise_key, self.ids[idx], self._draws[idx], int(np.prod(clean.shape[1:])))
-        self._draws[idx] += 1
-        return clean + self.noise * noise.reshape(clean.shape)
+        return self._noise.add(clean, idx)

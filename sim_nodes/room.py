@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_nodes.streams import counter_normal, stream_key
+from sim_nodes.streams import ObservationNoise
 
 __all__ = [
     'ACTIONS',
@@ -388,17 +388,12 @@ class RoomEnv:
 
     def __init__(self, n: int = 1, *, layout: str = 'paper', seed: int | None = 0, noise: float = 0.0,
                  first_id: int = 0) -> None:
-        if n < 1:
-            raise ValueError(f'n must be >= 1, got {n}')
-        if noise < 0 or not np.isfinite(noise):
-            raise ValueError(f'noise must be finite and >= 0, got {noise}')
+        self._noise = ObservationNoise(n, seed=seed, noise=noise, first_id=first_id)
         self.world = RoomWorld(layout)
         self.n = n
-        self.noise = float(noise)
+        self.noise = self._noise.sd
+        self.ids = self._noise.ids
         self._rng = np.random.default_rng(seed)
-        self._noise_key = stream_key(seed, 1)  # robot i's t-th observation: a function of (seed, i, t)
-        self.ids = first_id + np.arange(n, dtype=np.int64)
-        self._draws = np.zeros(n, dtype=np.int64)
         self.poses = self.world.sample_poses(self._rng, n)
         self.collided = np.zeros(n, dtype=bool)
 
@@ -450,8 +445,5 @@ class RoomEnv:
         poses = self.poses[idx]
         if self.noise == 0.0:
             return self.world.render(poses)
-        image = self.world.render_float(poses) * 255.0
-        noise = counter_normal(self._noise_key, self.ids[idx], self._draws[idx], int(np.prod(image.shape[1:])))
-        self._draws[idx] += 1
-        image += self.noise * noise.reshape(image.shape)
+        image = self._noise.add(self.world.render_float(poses) * 255.0, idx)
         return np.clip(np.rint(image), 0, 255).astype(np.uint8)

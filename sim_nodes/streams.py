@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['counter_integers', 'counter_normal', 'counter_uniform', 'counter_word', 'stream_key']
+__all__ = ['ObservationNoise', 'counter_integers', 'counter_normal', 'counter_uniform', 'counter_word', 'stream_key']
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -83,3 +83,30 @@ def counter_word(key: np.uint64, robot: int, draw: int) -> int:
     ``word * 2**-53`` is the uniform, ``int(word * (high / 2**53))`` the integer, bit for bit."""
     z = int(key) ^ ((int(robot) * int(_ROBOT)) & _MASK) ^ ((int(draw) * int(_DRAW)) & _MASK)
     return _mix_int(_mix_int(z)) >> 11
+
+
+class ObservationNoise:
+    """Gaussian observation noise of ``n`` robots: robot ``i``'s ``t``-th draw a function of ``(seed, id, t)`` alone.
+
+    The robots' ids are ``first_id + 0 .. n - 1`` (a share of the starts simulated elsewhere keeps its
+    ids, so its noise); each robot's draw counter advances once per observation it is given.
+
+    Raises:
+        ValueError: on ``n < 1`` or a negative or non-finite ``noise``.
+    """
+
+    def __init__(self, n: int, *, seed: int | None, noise: float, first_id: int = 0) -> None:
+        if n < 1:
+            raise ValueError(f'n must be >= 1, got {n}')
+        if noise < 0 or not np.isfinite(noise):
+            raise ValueError(f'noise must be finite and >= 0, got {noise}')
+        self.sd = float(noise)
+        self.ids = first_id + np.arange(n, dtype=np.int64)
+        self._key = stream_key(seed, 1)
+        self._draws = np.zeros(n, dtype=np.int64)
+
+    def add(self, clean: NDArray[np.float64], rows: NDArray[np.intp]) -> NDArray[np.float64]:
+        """``clean`` (one observation per robot of ``rows``) plus ``sd`` times their next standard normals."""
+        z = counter_normal(self._key, self.ids[rows], self._draws[rows], int(np.prod(clean.shape[1:])))
+        self._draws[rows] += 1
+        return clean + self.sd * z.reshape(clean.shape)

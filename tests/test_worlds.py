@@ -10,7 +10,7 @@ import pytest
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces
 from ppsr_ros.worlds import WORLDS, World, register
-from sim_nodes.streams import counter_normal, stream_key
+from sim_nodes.streams import ObservationNoise
 
 CELLS = 8          # a corridor of cells 0..7; the goal is the last one
 LEFT, STAY, RIGHT = 0, 1, 2
@@ -22,13 +22,12 @@ class CorridorEnv:
     def __init__(self, n: int, *, layout: str = 'paper', seed: int = 0, noise: float | None = None,
                  first_id: int = 0) -> None:
         self._rng = np.random.default_rng(seed)
-        self.noise = 0.1 if noise is None else noise
         self.cells = self._rng.integers(0, CELLS - 1, size=n)
         self.collided = np.zeros(n, bool)
         # the record's contract: robot i's noise is a function of (seed, its id, its draw), so that the
         # evaluation may run any share of the starts elsewhere
-        self.ids = first_id + np.arange(n)
-        self._key, self._draws = stream_key(seed, 1), np.zeros(n, np.int64)
+        self._noise = ObservationNoise(n, seed=seed, noise=0.1 if noise is None else noise, first_id=first_id)
+        self.ids = self._noise.ids
 
     @property
     def poses(self) -> np.ndarray:
@@ -40,10 +39,7 @@ class CorridorEnv:
 
     def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
         rows = np.arange(len(self.cells)) if rows is None else rows
-        obs = np.eye(CELLS)[self.cells[rows]]
-        noise = counter_normal(self._key, self.ids[rows], self._draws[rows], CELLS)
-        self._draws[rows] += 1
-        return obs + self.noise * noise
+        return self._noise.add(np.eye(CELLS)[self.cells[rows]], rows)
 
     def step(self, actions: np.ndarray, *, rows: np.ndarray | None = None) -> np.ndarray:
         rows = np.arange(len(self.cells)) if rows is None else rows
