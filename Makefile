@@ -3,7 +3,8 @@
 #   make setup   create/reuse .venv, install the pinned requirements, build ppsr_msgs into it,
 #                install ppsr_ros (editable)
 #   make test    setup + the whole test suite, DDS confined to loopback on a domain of the run's own
-#   make bench   every script under benchmarks/ -> results/benchmarks.json and .md
+#   make bench   every script under benchmarks/ -> results/benchmarks.json and .md (MODEL=m.npz: your model's
+#                live step, latency and evaluation)
 #   make demo    record, learn, plan, evaluate and drive the robot live (PRESET=default|paper|tiny)
 #
 # Re-running is cheap: each step leaves a stamp in .venv and reruns only when its inputs changed.
@@ -61,7 +62,7 @@ demo: setup
 	$(VPY) -m ppsr_ros.demo --preset $(PRESET)
 
 bench: setup
-	$(VPY) benchmarks/run_all.py
+	$(VPY) benchmarks/run_all.py $(if $(MODEL),--model $(MODEL))
 
 lint: setup
 	$(VENV)/bin/ruff check ppsr_ros sim_nodes benchmarks tests

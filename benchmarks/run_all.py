@@ -1,6 +1,7 @@
 """``make bench``: run every benchmark script and collect their figures.
 
     python benchmarks/run_all.py [--quick] [--out DIR]
+    python benchmarks/run_all.py --model MODEL  # the live-step, latency and evaluation figures of your model
     python benchmarks/run_all.py --summarise    # rebuild the summary after rerunning one script
 
 Writes ``<DIR>/<name>.json`` per script, ``<DIR>/../benchmarks.json`` (all rows) and
@@ -33,6 +34,7 @@ SCRIPTS: dict[str, tuple[list[str], list[str]]] = {
     # full: the two sample bags; the fleet figures in the README come from --bags of 40 recorded bags
     'fleet_training': ([], ['--quick']),
 }
+TAKES_MODEL = ('filter_step', 'runtime_latency', 'evaluation_time')  # without --model: the benchmarks' own
 
 
 def main() -> int:
@@ -41,7 +43,11 @@ def main() -> int:
     parser.add_argument('--summarise', action='store_true',
                         help="only rebuild the summary from the scripts' JSON files (after rerunning one script)")
     parser.add_argument('--out', default=str(ROOT / 'results' / 'benchmarks'))
+    parser.add_argument('--model', default='',
+                        help=f'a model file (ppsr train) for {", ".join(TAKES_MODEL)} instead of the benchmarks\' own')
     args = parser.parse_args()
+    if args.model and not Path(args.model).is_file():
+        parser.error(f'--model {args.model}: no such file')
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PPSR_BENCH_OUT=str(out), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -51,7 +57,8 @@ def main() -> int:
         t = time.monotonic()
         if not args.summarise:
             print(f'== {name}', flush=True)
-            done = subprocess.run([sys.executable, str(HERE / f'{name}.py'), *(quick if args.quick else full)],
+            model = ['--model', str(Path(args.model).resolve())] if args.model and name in TAKES_MODEL else []
+            done = subprocess.run([sys.executable, str(HERE / f'{name}.py'), *(quick if args.quick else full), *model],
                                   env=env)
             if done.returncode != 0:
                 failed.append(name)

@@ -10,16 +10,22 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-# the quick benchmarks take about 2.5 minutes idle and longer with the cores busy: their own deadline (900 s)
+# the quick benchmarks take about 40 s idle on the suite's small model (2.5 minutes when each trained its own)
+# and longer with the cores busy: their own deadline (900 s)
 # bounds them, not the suite's default per-test timeout
 pytestmark = [pytest.mark.slow, pytest.mark.topic, pytest.mark.timeout(1200)]
 
 
-def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path) -> None:
+def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path, small_room_model: Path) -> None:
+    from ppsr_ros.model import load_model
+
     out = tmp_path / 'bench'
-    done = subprocess.run([sys.executable, str(REPO / 'benchmarks' / 'run_all.py'), '--quick', '--out', str(out)],
-                          capture_output=True, text=True, timeout=900)
+    done = subprocess.run([sys.executable, str(REPO / 'benchmarks' / 'run_all.py'), '--quick', '--out', str(out),
+                           '--model', str(small_room_model)], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    # the user's model, not the benchmarks' own, is the one evaluated
+    points = f'{len(load_model(small_room_model).policy().actions)} belief points'
+    assert points in json.loads((out / 'evaluation_time.json').read_text())['rows'][0]['figure']
     summary = json.loads((tmp_path / 'benchmarks.quick.json').read_text())
     assert summary['failed'] == []
     scripts = {r['script'] for r in summary['rows']}
