@@ -9,7 +9,10 @@ matrix-matrix product. Every row here is computed by one row function in a fixed
 the batch; the batch entry points only spread rows over threads, and for one live row the columns
 of a big product (the window state) or the actions' searches (the look-up): no sum's order depends
 on how the work is spread. numpy's elementwise ``exp`` and row sums sit in between (they too do not
-depend on the batch).
+depend on the batch). The big products of a batch (the window state's 2000 history kernels over 900
+values, the filter's logits) are summed in tiles of 4 rows x 16 columns (8 without AVX-512) held in
+vector registers, written in LLVM IR (:func:`_tile_sums`), each entry's additions in the same order
+as the scalar loop that takes the rest: 1.3-1.5 x the scalar loops on the evaluation's window states.
 
 The k-NN is exact. Each action's points form a k-d tree (median splits along the widest
 coordinate, leaves of 32), searched depth first, the nearer child first, opening a node only while
@@ -26,6 +29,11 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import config
+from numba.core.codegen import get_host_cpu_features
+from numba.extending import intrinsic
 
 __all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'matvec_rows', 'neighbours', 'q_values']
 
@@ -35,6 +43,95 @@ _STACK = 256  # nodes a search holds at once: at most 2 per level of a tree far 
 
 
 # -- filter (Eq. 15) -----------------------------------------------------------------------------
+def _vector_lanes() -> int:
+    """Doubles in one of the machine's vectors as numba compiles for it: 8 with AVX-512, else 4.
+
+    (LLVM splits a wider vector into the machine's, lane by lane, so either is exact; the width only
+    decides how many vector registers a tile of sums takes: 8 of the 32 with AVX-512, 8 of 16 with AVX2.)
+    """
+    if config.CPU_NAME:  # compiling for a named CPU: its features are what NUMBA_CPU_FEATURES says
+        features = config.CPU_FEATURES or ''
+    else:
+        features = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+    return 8 if '+avx512f' in features else 4
+
+
+TILE_ROWS, _TILE_VECTORS, _LANES = 4, 2, _vector_lanes()  # a tile of sums: 4 rows x 2 vectors
+TILE_COLUMNS = _LANES * _TILE_VECTORS
+
+
+@intrinsic
+def _tile_sums(typingctx, obs, ct, out, r0, j0, resume):  # noqa: ANN001, ANN202, ARG001
+    """``out[r0:r0+4, j0:j0+16] (+)= obs[r0:r0+4] @ ct[:, j0:j0+16]``, each sum over ``ct``'s rows in order.
+
+    LLVM IR, because numba has no vector registers to hold a tile of sums in: its loops kept them in
+    memory (11 x 10^9 operations a second on one core) or were not vectorised (6), against 25 here.
+    The tile's 8 vectors of sums stay in registers for the whole pass over ``ct``; each step of a lane
+    is ``sum + x * c``, the product rounded, then the sum (no fast-math flags, so no fused
+    multiply-add): the roundings of :func:`_dots_scalar`'s loop, in the same order. Vectors wider than
+    the machine's are split by LLVM, lane by lane, which changes no result. The caller checks that the
+    last axis of each array is contiguous.
+    """
+    sig = types.void(obs, ct, out, types.intp, types.intp, types.boolean)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        obs_v, ct_v, out_v, r0_v, j0_v, resume_v = args
+        i32, i64, vec = ir.IntType(32), ir.IntType(64), ir.VectorType(ir.DoubleType(), _LANES)
+        x_arr, c_arr, o_arr = (context.make_array(t)(context, builder, v)
+                               for t, v in zip(signature.args[:3], (obs_v, ct_v, out_v), strict=True))
+
+        def row_stride(a):  # noqa: ANN001, ANN202
+            return builder.sdiv(builder.extract_value(a.strides, 0), ir.Constant(i64, 8))
+
+        x_s, c_s, o_s = row_stride(x_arr), row_stride(c_arr), row_stride(o_arr)
+        n_in = builder.extract_value(c_arr.shape, 0)
+
+        def at(a, stride, row, col):  # noqa: ANN001, ANN202  the address of a[row, col] (last axis contiguous)
+            return builder.gep(a.data, [builder.add(builder.mul(row, stride), col)])
+
+        def sums_at(i):  # noqa: ANN001, ANN202
+            row = builder.add(r0_v, ir.Constant(i64, i // _TILE_VECTORS))
+            col = builder.add(j0_v, ir.Constant(i64, (i % _TILE_VECTORS) * _LANES))
+            return builder.bitcast(at(o_arr, o_s, row, col), vec.as_pointer())
+
+        tiles = TILE_ROWS * _TILE_VECTORS
+        zero = ir.Constant(vec, [0.0] * _LANES)
+        start = [builder.select(resume_v, builder.load(sums_at(i), align=8), zero) for i in range(tiles)]
+        entry = builder.block
+        loop, done = builder.append_basic_block('tile.loop'), builder.append_basic_block('tile.done')
+        builder.cbranch(builder.icmp_signed('>', n_in, ir.Constant(i64, 0)), loop, done)
+
+        builder.position_at_end(loop)
+        p = builder.phi(i64)
+        acc = [builder.phi(vec) for _ in range(tiles)]
+        cs = [builder.load(builder.bitcast(at(c_arr, c_s, p, builder.add(j0_v, ir.Constant(i64, k * _LANES))),
+                                           vec.as_pointer()), align=8) for k in range(_TILE_VECTORS)]
+        undef, splat = ir.Constant(vec, ir.Undefined), ir.Constant(ir.VectorType(i32, _LANES), [0] * _LANES)
+        nxt = []
+        for a in range(TILE_ROWS):
+            x = builder.load(at(x_arr, x_s, builder.add(r0_v, ir.Constant(i64, a)), p))
+            xv = builder.shuffle_vector(builder.insert_element(undef, x, ir.Constant(i32, 0)), undef, splat)
+            nxt += [builder.fadd(acc[a * _TILE_VECTORS + k], builder.fmul(xv, cs[k])) for k in range(_TILE_VECTORS)]
+        p_next = builder.add(p, ir.Constant(i64, 1))
+        p.add_incoming(ir.Constant(i64, 0), entry)
+        p.add_incoming(p_next, loop)
+        for ph, v0, v1 in zip(acc, start, nxt, strict=True):
+            ph.add_incoming(v0, entry)
+            ph.add_incoming(v1, loop)
+        builder.cbranch(builder.icmp_signed('<', p_next, n_in), loop, done)
+
+        builder.position_at_end(done)
+        final = [builder.phi(vec) for _ in range(tiles)]
+        for ph, v0, v1 in zip(final, start, nxt, strict=True):
+            ph.add_incoming(v0, entry)
+            ph.add_incoming(v1, loop)
+        for i, v in enumerate(final):
+            builder.store(v, sums_at(i), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @nb.njit(**_JIT)
 def _dots_rows(obs, ct, out, lo, hi, j_lo, j_hi, resume):  # noqa: ANN001, ANN202
     """``out[r, j] (+)= obs[r] @ ct[:, j]``, rows ``lo..hi-1``, columns ``j_lo..j_hi-1``, each sum in row order of ct.
@@ -43,9 +140,28 @@ def _dots_rows(obs, ct, out, lo, hi, j_lo, j_hi, resume):  # noqa: ANN001, ANN20
     first values then over the rest are the sums over all of it, bit for bit. The order of the
     additions within an entry does not depend on how many rows or columns are computed together,
     so one row alone (the live step) and a block of rows (the evaluation) agree bit for bit, which a
-    BLAS matrix-vector and matrix-matrix product do not. Eight rows of ``ct`` per pass keep the
-    accumulators in cache (the additions stay in order).
+    BLAS matrix-vector and matrix-matrix product do not. Blocks of 4 rows x 16 columns are summed in
+    vector registers (:func:`_tile_sums`), the columns of a block outermost so that its share of ``ct``
+    is read from cache by every tile of rows; the rest (a few rows, the last columns) by
+    :func:`_dots_scalar`. Either gives each entry the same additions in the same order.
     """
+    r_hi = lo + (hi - lo) // TILE_ROWS * TILE_ROWS
+    t_hi = j_lo + (j_hi - j_lo) // TILE_COLUMNS * TILE_COLUMNS
+    size = out.itemsize
+    if r_hi == lo or t_hi == j_lo or obs.strides[1] != size or ct.strides[1] != size or out.strides[1] != size:
+        _dots_scalar(obs, ct, out, lo, hi, j_lo, j_hi, resume)
+        return
+    for j in range(j_lo, t_hi, TILE_COLUMNS):
+        for r in range(lo, r_hi, TILE_ROWS):
+            _tile_sums(obs, ct, out, r, j, resume)
+    _dots_scalar(obs, ct, out, lo, r_hi, t_hi, j_hi, resume)
+    _dots_scalar(obs, ct, out, r_hi, hi, j_lo, j_hi, resume)
+
+
+@nb.njit(**_JIT)
+def _dots_scalar(obs, ct, out, lo, hi, j_lo, j_hi, resume):  # noqa: ANN001, ANN202
+    """:func:`_dots_rows` by scalar loops: one row at a time, eight rows of ``ct`` per pass (the accumulators
+    stay in cache; the additions stay in order)."""
     n_in = ct.shape[0]
     w = j_hi - j_lo
     if not resume:
@@ -120,10 +236,21 @@ _SPLIT_COLUMNS = 1 << 18  # multiply-adds from which a few rows' columns are spr
 _MIN_COLUMNS = 512  # and no block narrower than this, however many cores
 
 
+_MAX_BLOCK = 64  # rows a thread sums at once: each block of ct's columns is then read from cache by 16 tiles of rows,
+# and the block's rows (64 x 900 values: 460 kB) stay in the core's cache while ct's columns go by
+
+
+def _row_block(n: int) -> int:
+    """Rows per block of a batch: no more than :data:`_MAX_BLOCK`, the same number of blocks for every thread."""
+    threads = nb.get_num_threads()
+    blocks = threads * max(1, -(-n // (threads * _MAX_BLOCK)))
+    return max(1, -(-n // blocks))
+
+
 def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> None:
     """``out (+)= obs @ ct`` (:func:`_dots_rows`), rows over threads in a batch, columns for a few big rows."""
     if len(obs) > 8:
-        _dots_parallel(obs, ct, out, 8, resume)
+        _dots_parallel(obs, ct, out, _row_block(len(obs)), resume)
     elif len(obs) * ct.size >= _SPLIT_COLUMNS:  # the live window state: both cores on its one row
         _dots_columns_parallel(obs, ct, out, max(_MIN_COLUMNS, -(-ct.shape[1] // nb.get_num_threads())), resume)
     else:
@@ -163,7 +290,7 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = 
     if len(obs) > 8 or (acc is None and len(obs) * ct.size < _SPLIT_COLUMNS):  # one call: the filter's live step
         out = np.empty((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
         run = _logits_parallel if len(obs) > 8 else _logits_serial
-        run(obs, ct, c2, out, tops, 8, acc is not None)
+        run(obs, ct, c2, out, tops, _row_block(len(obs)), acc is not None)
     else:
         out = dots(obs, ct, acc)
         _less_top(out, c2, tops, 0, len(obs))

@@ -199,14 +199,14 @@ class StateTracker:
                 f.resets += int((bad & valid).sum())
                 b = np.where(valid[:, None], nxt, b)
             return b
-        # in shares of _WINDOW_ROWS rows: each row's state is computed alone whatever the share, and a
+        # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
+        # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
         out = np.empty((len(idx), self._emb_t.shape[1]))
         ready = self._ahead[idx] == 2  # prepared: only the newest observation's share is left to sum
         done = (self.k - 1) * self.obs_dim
         for part, prepared in ((np.flatnonzero(~ready), False), (np.flatnonzero(ready), True)):
-            for lo in range(0, len(part), _WINDOW_ROWS):
-                at = part[lo:lo + _WINDOW_ROWS]
+            for at in np.array_split(part, -(-len(part) // _WINDOW_ROWS)) if len(part) else ():
                 share = idx[at]
                 acc = self._acc[share] if prepared else None
                 out[at] = window_states(self._obs[share].reshape(len(share), -1), self._hct, self._hc2,

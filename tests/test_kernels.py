@@ -131,10 +131,12 @@ def _reference_dots(x: np.ndarray, ct: np.ndarray) -> np.ndarray:
     return acc
 
 
-@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 1500), (2, 900, 301), (20, 37, 70)])
+@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 1500), (2, 900, 301), (20, 37, 70),
+                                               (4, 16, 16), (6, 50, 40), (23, 300, 517), (200, 9, 2000)])
 def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
-    """Serial, rows over threads and columns over threads (one big row): all the in-order sums, bit for bit;
-    summing on from the sums over the first values gives the same bits as summing at once."""
+    """Serial, rows over threads and columns over threads (one big row), in vector tiles of rows x columns
+    and the rows and columns left over: all the in-order sums, bit for bit; summing on from the sums over
+    the first values gives the same bits as summing at once."""
     rng = np.random.default_rng(rows * 1000 + n_in)
     x, ct = rng.normal(size=(rows, n_in)), rng.normal(size=(n_in, n_out))
     want = _reference_dots(x, ct)
