@@ -62,7 +62,7 @@ TILE_COLUMNS = _LANES * _TILE_VECTORS
 
 @intrinsic
 def _tile_sums(typingctx, obs, ct, out, r0, j0, resume):  # noqa: ANN001, ANN202, ARG001
-    """``out[r0:r0+4, j0:j0+16] (+)= obs[r0:r0+4] @ ct[:, j0:j0+16]``, each sum over ``ct``'s rows in order.
+    """``out[r0:r0+4, j0:j0+w] (+)= obs[r0:r0+4] @ ct[:, j0:j0+w]``, ``w`` = :data:`TILE_COLUMNS`, in row order of ct.
 
     LLVM IR, because numba has no vector registers to hold a tile of sums in: its loops kept them in
     memory (11 x 10^9 operations a second on one core) or were not vectorised (6), against 25 here.
@@ -72,6 +72,8 @@ def _tile_sums(typingctx, obs, ct, out, r0, j0, resume):  # noqa: ANN001, ANN202
     the machine's are split by LLVM, lane by lane, which changes no result. The caller checks that the
     last axis of each array is contiguous.
     """
+    if not all(isinstance(a, types.Array) and a.ndim == 2 and a.dtype == types.float64 for a in (obs, ct, out)):
+        return None  # float64 matrices only (the strides below are counted in doubles)
     sig = types.void(obs, ct, out, types.intp, types.intp, types.boolean)
 
     def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
