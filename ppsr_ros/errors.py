@@ -5,7 +5,18 @@
 
 from __future__ import annotations
 
-__all__ = ['BagError', 'ModelError', 'PpsrError', 'UsageError', 'one_line']
+import struct
+import tokenize
+import zipfile
+import zlib
+
+__all__ = ['DAMAGED_NPZ', 'BagError', 'ModelError', 'PpsrError', 'UsageError', 'one_line']
+
+#: What numpy and zipfile raise on a damaged ``.npz`` archive. A flipped bit in an array's header
+#: reaches numpy's header parser, which raises tokenize's and the compiler's errors too, and one in a
+#: member's flags makes zipfile say it is encrypted (RuntimeError).
+DAMAGED_NPZ = (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, struct.error, KeyError,
+               UnicodeDecodeError, RuntimeError, tokenize.TokenError, SyntaxError)
 
 
 class PpsrError(Exception):

@@ -12,9 +12,7 @@ import hashlib
 import json
 import math
 import os
-import struct
 import time
-import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ppsr_ros import __version__
-from ppsr_ros.errors import ModelError, one_line
+from ppsr_ros.errors import DAMAGED_NPZ, ModelError, one_line
 from ppsr_ros.features import KernelFeatures
 from ppsr_ros.learning import BeliefFilter, SpectralPSR
 from ppsr_ros.planning import Policy, Transitions
@@ -231,8 +229,7 @@ def load_model(path: str | os.PathLike[str]) -> PsrModel:
                 contents[member] = data[member]
     except ModelError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, struct.error, KeyError,
-            UnicodeDecodeError, NotImplementedError) as exc:  # what numpy and zipfile raise on damaged data
+    except DAMAGED_NPZ as exc:
         what = f'member {member!r}' if member else 'archive'
         kind = 'zlib' if isinstance(exc, zlib.error) else type(exc).__name__
         raise ModelError(f'{path}: damaged or not a ppsr_ros model file ({what}: {kind}: {one_line(exc, 120)})'

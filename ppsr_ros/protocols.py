@@ -353,9 +353,9 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
     import hashlib
     import json
     import os
-    import zipfile
     from pathlib import Path
 
+    from ppsr_ros.errors import DAMAGED_NPZ
     from ppsr_ros.optimal import cache_dir
 
     cfg = settings or BestSettings()
@@ -374,7 +374,7 @@ def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: 
                 meta = json.loads(str(held['meta']))
                 policy = _kept_policy({k: held[k] for k in _POLICY_ARRAYS}, meta['policy'])
                 return policy, dict(meta['chosen'])
-        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
+        except (*DAMAGED_NPZ, TypeError):  # a damaged cache: planned again
             pass
     policy, chosen = plan_oracle(world, layout=layout, protocol=protocol, seed=seed, traces=traces, steps=steps,
                                  settings=settings)

@@ -9,11 +9,13 @@ the damage. ``scripts/fuzz_inputs.py`` runs the same classes as real processes a
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import shutil
 import signal
 import sys
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -233,6 +235,35 @@ def test_a_model_with_a_flipped_bit_is_refused_or_the_same(capsys, tmp_path: Pat
     rc, out, err = run(capsys, 'info', str(damaged))
     assert refused_in_one_line(rc, err) or (rc == 0 and out.replace(str(damaged), str(model))
                                             == run(capsys, 'info', str(model))[1]), err
+
+
+
+def _npy(header: str) -> bytes:
+    """A version 1.0 .npy file of three float64 zeros whose header dict is ``header`` (CRC-valid in a zip)."""
+    h = header.encode('latin1')
+    h += b' ' * ((64 - (10 + len(h) + 1) % 64) % 64) + b'\n'
+    return b'\x93NUMPY\x01\x00' + len(h).to_bytes(2, 'little') + h + np.zeros(3).tobytes()
+
+
+@pytest.mark.parametrize('damage', ['unclosed header', 'encrypted flag'])
+def test_a_model_whose_array_header_or_member_flags_are_damaged_is_refused(capsys, tmp_path: Path,
+                                                                           damage: str) -> None:
+    """What two flipped bits the fuzzing above found: numpy's header parser raising tokenize's error, and
+    zipfile taking a member for an encrypted one (RuntimeError); both were an internal error."""
+    whole = "{'descr': '<f8', 'fortran_order': False, 'shape': (3,), }"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, 'w') as z:
+        z.writestr('meta.npy', _npy(whole[:-1] if damage == 'unclosed header' else whole))
+    raw = bytearray(buf.getvalue())
+    if damage == 'encrypted flag':
+        raw[6] |= 1  # the local header's general-purpose flags
+        raw[raw.rfind(b'PK\x01\x02') + 8] |= 1  # and the central directory's
+    bad = tmp_path / 'm.npz'
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ModelError, match='damaged'):
+        load_model(bad)
+    rc, _, err = run(capsys, 'info', str(bad))
+    assert refused_in_one_line(rc, err), err
 
 
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
