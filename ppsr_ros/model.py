@@ -31,6 +31,7 @@ __all__ = ['FORMAT', 'FORMAT_VERSION', 'PsrModel', 'load_model']
 
 FORMAT = 'ppsr_ros.model'
 FORMAT_VERSION = 1
+_BANDWIDTHS = (1e-100, 1e100)  # a kernel width whose square (and twice it) is a normal, finite float
 
 #: array name -> (dtype kind, shape spec); shape letters are resolved from the metadata
 _ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -289,10 +290,10 @@ def _validate_meta(path: Path, meta: dict[str, Any]) -> None:
         if want and meta[key] != want:
             raise ModelError(f'{path}: {key} {meta[key]} does not fit the {world.name} world ({want})')
     bw = meta['bandwidths']
-    if not isinstance(bw, dict) or any(not _is_number(bw.get(k)) or bw[k] <= 0
+    if not isinstance(bw, dict) or any(not _is_number(bw.get(k)) or not _BANDWIDTHS[0] <= bw[k] <= _BANDWIDTHS[1]
                                        for k in ('test', 'history', 'observation')):
-        raise ModelError(f'{path}: bandwidths {bw!r:.80} are not three positive finite numbers '
-                         '(test, history, observation)')
+        raise ModelError(f'{path}: bandwidths {bw!r:.80} are not three numbers between {_BANDWIDTHS[0]:g} and '
+                         f'{_BANDWIDTHS[1]:g} (test, history, observation)')
     if 'policy' not in meta:
         return
     policy = meta['policy']

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import REPO
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from ppsr_ros.cli import build_parser, main
@@ -267,13 +267,16 @@ def test_a_model_whose_array_header_or_member_flags_are_damaged_is_refused(capsy
 
 
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
-                ('bandwidths', 'observation'), ('policy', 'neighbours'), ('policy', 'gamma'), ('policy', 'allowed'),
+                ('bandwidths', 'history'), ('bandwidths', 'observation'), ('policy', 'neighbours'), ('policy', 'gamma'),
+                ('policy', 'allowed'),
                 ('policy', 'n_actions'), ('policy', 'state'), ('policy', 'converged'), ('policy', 'tolerance'),
                 ('policy', 'explore')]
 
 
 @FUZZ
 @given(field=st.sampled_from(_META_FIELDS), value=_VALUES)
+@example(field=('bandwidths', 'observation'), value=1.3407807929942597e+154)  # its square overflowed
+@example(field=('bandwidths', 'history'), value=1e-200)  # its square is 0
 def test_an_edited_model_is_refused_or_usable(tmp_path: Path, model: Path, field: object, value: object) -> None:
     """One meta field set to any value (the stored id updated, so only the checks can tell): a ModelError,
     or a model whose policy acts within its allowed actions."""
