@@ -142,8 +142,8 @@ def _dots_rows(obs, ct, out, lo, hi, j_lo, j_hi, resume):  # noqa: ANN001, ANN20
     first values then over the rest are the sums over all of it, bit for bit. The order of the
     additions within an entry does not depend on how many rows or columns are computed together,
     so one row alone (the live step) and a block of rows (the evaluation) agree bit for bit, which a
-    BLAS matrix-vector and matrix-matrix product do not. Blocks of 4 rows x 16 columns are summed in
-    vector registers (:func:`_tile_sums`), the columns of a block outermost so that its share of ``ct``
+    BLAS matrix-vector and matrix-matrix product do not. Blocks of :data:`TILE_ROWS` x :data:`TILE_COLUMNS`
+    are summed in vector registers (:func:`_tile_sums`), the columns of a block outermost so that its share of ``ct``
     is read from cache by every tile of rows; the rest (a few rows, the last columns) by
     :func:`_dots_scalar`. Either gives each entry the same additions in the same order.
     """

@@ -35,3 +35,18 @@ def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path, smal
         assert {'figure', 'unit', 'median', 'floor', 'ratio_to_floor', 'target', 'command'} <= set(row)
         assert row['median'] > 0 and row['floor'] > 0
     assert (tmp_path / 'benchmarks.quick.md').read_text().count('\n| ') >= len(summary['rows'])
+
+
+def test_the_benchmarks_own_model_is_a_planned_window_state_model(tmp_path: Path) -> None:
+    """What ``make bench`` without ``MODEL`` measures (the test above passes the suite's model instead)."""
+    sys.path.insert(0, str(REPO / 'benchmarks'))
+    try:
+        from _common import bench_model
+    finally:
+        sys.path.remove(str(REPO / 'benchmarks'))
+    from ppsr_ros.model import load_model
+
+    model = load_model(bench_model(tmp_path / 'm.npz', quick=True))
+    assert model.meta['method'] == 'ppsr' and model.meta['dim'] == 5
+    assert model.state_kind == 'window'
+    assert len(model.policy().actions) > 0 and model.policy().converged

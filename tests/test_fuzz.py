@@ -237,7 +237,6 @@ def test_a_model_with_a_flipped_bit_is_refused_or_the_same(capsys, tmp_path: Pat
                                             == run(capsys, 'info', str(model))[1]), err
 
 
-
 def _npy(header: str) -> bytes:
     """A version 1.0 .npy file of three float64 zeros whose header dict is ``header`` (CRC-valid in a zip)."""
     h = header.encode('latin1')
@@ -267,10 +266,9 @@ def test_a_model_whose_array_header_or_member_flags_are_damaged_is_refused(capsy
 
 
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
-                ('bandwidths', 'history'), ('bandwidths', 'observation'), ('policy', 'neighbours'), ('policy', 'gamma'),
-                ('policy', 'allowed'),
-                ('policy', 'n_actions'), ('policy', 'state'), ('policy', 'converged'), ('policy', 'tolerance'),
-                ('policy', 'explore')]
+                ('bandwidths', 'history'), ('bandwidths', 'observation'), ('policy', 'neighbours'),
+                ('policy', 'gamma'), ('policy', 'allowed'), ('policy', 'n_actions'), ('policy', 'state'),
+                ('policy', 'converged'), ('policy', 'tolerance'), ('policy', 'explore')]
 
 
 @FUZZ
