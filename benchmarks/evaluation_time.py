@@ -97,8 +97,8 @@ class _BlasKernels:
         return (out, top) if with_max else out
 
     @staticmethod
-    def matvec_rows(x: np.ndarray, mt: np.ndarray) -> np.ndarray:
-        return x @ mt
+    def embed_rows(w: np.ndarray, mt: np.ndarray) -> np.ndarray:
+        return mt[0] + w @ mt[1:]
 
 
 def _stages(stages: dict[str, float]) -> dict[str, float]:

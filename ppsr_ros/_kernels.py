@@ -35,7 +35,7 @@ from numba.core import config
 from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
-__all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'matvec_rows', 'neighbours', 'q_values']
+__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'neighbours', 'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -300,36 +300,45 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = 
 
 
 @nb.njit(**_JIT)
-def _matvec_rows(x, mt, out, lo, hi):  # noqa: ANN001, ANN202
-    """``out[r] = x[r] @ mt`` for rows ``lo..hi-1``, each sum in row order of ``mt`` (batch-independent)."""
-    n_in, n_out = mt.shape
+def _embed_rows(w, mt, out, lo, hi):  # noqa: ANN001, ANN202
+    """``out[r] = [1, w[r]] @ mt`` for rows ``lo..hi-1``: the constant feature's row first, then ``w``'s
+    in order, each entry summed alone (the same additions, in the same order, whatever the batch)."""
+    n_w = w.shape[1]
+    n_out = mt.shape[1]
     for r in range(lo, hi):
         o = out[r]
         for j in range(n_out):
             o[j] = 0.0
-        for p in range(n_in):
-            v = x[r, p]
-            row = mt[p]
+            o[j] += 1.0 * mt[0, j]
+        for p in range(n_w):
+            v = w[r, p]
+            row = mt[p + 1]
             for j in range(n_out):
                 o[j] += v * row[j]
 
 
 @nb.njit(parallel=True, **_JIT)
-def _matvec_parallel(x, mt, out, block):  # noqa: ANN001, ANN202
-    n = x.shape[0]
+def _embed_parallel(w, mt, out, block):  # noqa: ANN001, ANN202
+    n = w.shape[0]
     for b in nb.prange((n + block - 1) // block):
-        _matvec_rows(x, mt, out, b * block, min(n, (b + 1) * block))
+        _embed_rows(w, mt, out, b * block, min(n, (b + 1) * block))
 
 
-def matvec_rows(x: np.ndarray, mt: np.ndarray) -> np.ndarray:
-    """``x @ mt`` whose every row is computed alone, in a fixed order: one row equals a batch row bit for bit."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
+def embed_rows(w: np.ndarray, mt: np.ndarray) -> np.ndarray:
+    """``[1, w] @ mt`` (a constant feature before ``w``'s), each row computed alone in a fixed order.
+
+    One row equals a batch row bit for bit, and equals ``[1, w] @ mt`` summed row of ``mt`` after row
+    from zero (the window state's kernel features and the history embedding, :mod:`ppsr_ros.states`).
+    """
+    w = np.ascontiguousarray(w, dtype=np.float64)
     mt = np.ascontiguousarray(mt, dtype=np.float64)
-    out = np.empty((len(x), mt.shape[1]))
-    if len(x) > 8:
-        _matvec_parallel(x, mt, out, 8)
+    if mt.shape[0] != w.shape[1] + 1:
+        raise ValueError(f'{w.shape[1]} features and a constant need {w.shape[1] + 1} rows, got {mt.shape[0]}')
+    out = np.empty((len(w), mt.shape[1]))
+    if len(w) > 8:
+        _embed_parallel(w, mt, out, 8)
     else:
-        _matvec_rows(x, mt, out, 0, len(x))
+        _embed_rows(w, mt, out, 0, len(w))
     return out
 
 

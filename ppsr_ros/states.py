@@ -56,11 +56,13 @@ def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: floa
         logit, top = _kernels.logits(h, hct, hc2, with_max=True)
     else:
         logit, top = _kernels.logits(h[:, done:], hct[done:], hc2, with_max=True, acc=acc)
-    h2 = (h * h).sum(axis=1) * h_scale
-    phi = np.empty((len(h), logit.shape[1] + 1))
-    phi[:, 0] = 1.0
-    phi[:, 1:] = np.exp(logit + (top - h2)[:, None])
-    return _kernels.matvec_rows(phi, emb_t)
+    # the kernel values exp(-|h - c|^2 / 2 sigma^2), in place, the same operations as out of place: a
+    # share's three (rows, centres) temporaries took 29 against 13 us a row with the embedding (256 rows
+    # alone; in the evaluation 18 against 15 us a row beyond the logits); the constant feature is
+    # embed_rows' first row
+    logit += (top - (h * h).sum(axis=1) * h_scale)[:, None]
+    np.exp(logit, out=logit)
+    return _kernels.embed_rows(logit, emb_t)
 
 
 class StateTracker:

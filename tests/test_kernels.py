@@ -150,3 +150,18 @@ def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_ou
     resumed, top2 = _kernels.logits(x[:, 2:], ct[2:], c2, with_max=True, acc=_kernels.dots(x[:, :2], ct[:2]))
     np.testing.assert_array_equal(resumed, logit)
     np.testing.assert_array_equal(top2, top)
+
+
+@pytest.mark.parametrize('rows', [1, 8, 9, 40])
+def test_embed_rows_sum_the_constant_then_the_features_in_order_bit_for_bit(rows: int) -> None:
+    """The window state's last product, ``[1, w] @ mt``: the constant feature's row first, then each
+    feature's in order, whatever the batch (a row alone, the serial and the threaded paths)."""
+    rng = np.random.default_rng(rows)
+    w = np.exp(-rng.uniform(0, 8, size=(rows, 300)))
+    mt = rng.normal(size=(301, 5)) * 10.0 ** rng.integers(-3, 4, size=(301, 1))  # magnitudes apart: order shows
+    want = _reference_dots(np.concatenate([np.ones((rows, 1)), w], axis=1), mt)
+    got = _kernels.embed_rows(w, mt)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(_kernels.embed_rows(w[-1:], mt), want[-1:])
+    with pytest.raises(ValueError, match='need 301 rows'):
+        _kernels.embed_rows(w, mt[1:])
