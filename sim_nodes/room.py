@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
@@ -132,12 +133,29 @@ def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
     """
     images = np.asarray(images)
     lead = images.shape[:-3]
-    flat = images.reshape(-1, int(np.prod(images.shape[-3:])))
-    pixels = flat.shape[1] // 3
-    # channel sums as a float32 product: exact, since every partial sum of uint8 pixels is an
-    # integer far below 2**24, and ten times faster than an integer reduction over a strided axis
-    sums = flat.astype(np.float32) @ np.tile(np.eye(3, dtype=np.float32), (pixels, 1))
-    return (sums.astype(np.float64) / (pixels * 255.0)).reshape(*lead, 3)
+    flat = np.ascontiguousarray(images.reshape(-1, int(np.prod(images.shape[-3:]))), dtype=np.uint8)
+    sums = np.empty((len(flat), 3), np.int64)
+    _channel_sums(flat, sums)
+    return (sums.astype(np.float64) / (flat.shape[1] // 3 * 255.0)).reshape(*lead, 3)
+
+
+@nb.njit(cache=True, nogil=True)
+def _channel_sums(flat, out):  # noqa: ANN001, ANN202
+    """Each row's exact integer sum of each channel (pixels interleaved RGB).
+
+    A compiled loop, ten times faster than numpy's integer reduction over a strided axis; the float32
+    matrix product it replaces was as fast but started OpenBLAS threads, whose spinning after each
+    call took a core from the compiled kernels' threads (the evaluation's state: 15 % slower).
+    """
+    for r in range(flat.shape[0]):
+        red = green = blue = 0
+        for p in range(0, flat.shape[1], 3):
+            red += flat[r, p]
+            green += flat[r, p + 1]
+            blue += flat[r, p + 2]
+        out[r, 0] = red
+        out[r, 1] = green
+        out[r, 2] = blue
 
 
 def _near(mean: NDArray[np.float64], colour: tuple[float, float, float]) -> NDArray[np.bool_]:
