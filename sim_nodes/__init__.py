@@ -1,3 +1,3 @@
-"""Simulated worlds of ppsr_ros (pure numpy) and their thin ROS 2 nodes."""
+"""Simulated worlds of ppsr_ros (numpy, no ROS) and their thin ROS 2 nodes."""
 
 __all__: list[str] = []

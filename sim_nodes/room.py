@@ -1,4 +1,4 @@
-"""The room-navigation world of the paper's section V-B, in pure numpy (no ROS).
+"""The room-navigation world of the paper's section V-B, in numpy and one numba loop (no ROS).
 
 Domain
     A 45 x 45 room, walls 4 units high, a square obstacle in the middle. Coordinates are
