@@ -28,9 +28,12 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ppsr_ros.supervise import Supervisor
 
 __all__ = ['PRESETS', 'main']
 
@@ -82,6 +85,30 @@ def _run(cmd: list[str]) -> None:
         raise SystemExit(f'demo: step failed (exit {code}): {" ".join(cmd)}')
 
 
+_READY_TIMEOUT_S = 120.0  # for the live stage's nodes to discover each other (a few seconds when idle)
+
+
+def _wait_for_log(sup: Supervisor, name: str, lines: list[str], alive: tuple[str, ...], timeout: float) -> None:
+    """Wait until process ``name``'s log holds every one of ``lines``, while the processes ``alive`` run.
+
+    Raises:
+        SystemExit: when one of them exits first, or after ``timeout`` seconds, saying which.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        log = sup.log(name)
+        missing = [line for line in lines if line not in log]
+        if not missing:
+            return
+        gone = [n for n in alive if n in sup.exited()]
+        if gone:
+            raise SystemExit(f'demo: {gone[0]} exited early; see {sup.log_path(gone[0])}')
+        if time.monotonic() > deadline:
+            raise SystemExit(f'demo: {name} did not log {missing[0].strip()!r} within {timeout:.0f} s; '
+                             f'see {sup.log_path(name)}')
+        time.sleep(0.05)
+
+
 def _live(model: Path, starts: np.ndarray, max_steps: int, log_dir: Path) -> list[dict[str, Any]]:
     """room_sim + belief_runtime as separate processes; episodes read back from a recording."""
     from ppsr_ros.traces import load_episodes
@@ -97,6 +124,11 @@ def _live(model: Path, starts: np.ndarray, max_steps: int, log_dir: Path) -> lis
         sup.start('room_sim', [py, '-m', 'sim_nodes.room_node', '--ros-args', '-r', f'__ns:={ns}'])
         sup.start('recorder', [py, '-m', 'ppsr_ros.recorder_node', '--ros-args', '-r', f'__ns:={ns}',
                                '-p', f'output:={bag}', '-p', "topics:=['action', 'ground_truth', 'camera/image_raw']"])
+        # the runtime waits for the recorder on its action topic, but the recorder subscribes to the
+        # simulator's topics only once it has discovered them (on a loaded machine, after the episodes
+        # were over): start the runtime once the recorder says it has them
+        _wait_for_log(sup, 'recorder', [f'subscribed to {ns}/{t} ' for t in ('ground_truth', 'camera/image_raw')],
+                      ('room_sim', 'recorder'), _READY_TIMEOUT_S)
         runtime = sup.start('belief_runtime', [py, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', f'__ns:={ns}',
                                                '-p', f'model:={model}', '-p', f'episodes:={len(starts)}',
                                                '-p', f'max_steps:={max_steps}', '-p', f'start_states:={flat}',

@@ -176,6 +176,7 @@ class RecorderNode(LifecycleNode):
             self._single_pub[topic] = len(infos) == 1
             self._subs[topic] = self.create_subscription(
                 msg_cls, topic, self._callback(topic), qos, raw=True)
+            self.get_logger().info(f'subscribed to {topic} ({msgtype})')  # what a supervisor may wait for
 
     def _callback(self, topic: str) -> Any:
         write = self.writer.write
