@@ -130,10 +130,15 @@ def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
 
     Args:
         images: ``(..., 10, 10, 3)`` uint8 images.
+
+    Raises:
+        ValueError: for images of another dtype.
     """
     images = np.asarray(images)
+    if images.dtype != np.uint8:  # another integer type would wrap in the cast, a float be truncated
+        raise ValueError(f'mean_colour takes uint8 images, got {images.dtype}')
     lead = images.shape[:-3]
-    flat = np.ascontiguousarray(images.reshape(-1, int(np.prod(images.shape[-3:]))), dtype=np.uint8)
+    flat = np.ascontiguousarray(images.reshape(-1, int(np.prod(images.shape[-3:]))))
     sums = np.empty((len(flat), 3), np.int64)
     _channel_sums(flat, sums)
     return (sums.astype(np.float64) / (flat.shape[1] // 3 * 255.0)).reshape(*lead, 3)
