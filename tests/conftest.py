@@ -1,4 +1,4 @@
-"""Test harness for the three tiers (STYLE.md item 11).
+"""Test harness for the three tiers of tests (README, *Tests*).
 
 * unit tests: plain pytest, no rclpy import;
 * node tests (``@pytest.mark.node``): in-process rclpy, the ``ros_context`` fixture, ``spin_until``
