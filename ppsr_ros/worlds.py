@@ -167,7 +167,7 @@ def _room_rewards(layout: str, scheme: str) -> RewardFn:
         images = raw if raw is not None else np.rint(np.asarray(obs).reshape(-1, 10, 10, 3) * 255.0)
         images = np.asarray(images, np.uint8).reshape(-1, 10, 10, 3)
         mean = room_world.mean_colour(images)
-        goal = room_world.goal_mask(images)
+        goal = room_world.goal_mask(images, mean=mean)
         r = np.where(w.facing_other_wall(images, mean=mean), facing, 0.0)
         r = np.where(collided, bump, r)
         return np.where(goal, 100.0, r), goal

@@ -135,7 +135,7 @@ def mean_colour(images: NDArray[np.uint8]) -> NDArray[np.float64]:
         ValueError: for images of another dtype.
     """
     images = np.asarray(images)
-    if images.dtype != np.uint8:  # another integer type would wrap in the cast, a float be truncated
+    if images.dtype != np.uint8:  # the worlds render uint8; another type is refused, not summed as it comes
         raise ValueError(f'mean_colour takes uint8 images, got {images.dtype}')
     lead = images.shape[:-3]
     flat = np.ascontiguousarray(images.reshape(-1, int(np.prod(images.shape[-3:]))))
@@ -168,13 +168,14 @@ def _near(mean: NDArray[np.float64], colour: tuple[float, float, float]) -> NDAr
     return np.sqrt((d * d).sum(axis=-1)) <= GOAL_DISTANCE
 
 
-def goal_mask(images: NDArray[np.uint8]) -> NDArray[np.bool_]:
+def goal_mask(images: NDArray[np.uint8], *, mean: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
     """True where the mean colour of an image is within 0.2 (RGB, in [0, 1]) of blue.
 
     Args:
         images: ``(..., 10, 10, 3)`` uint8 images.
+        mean: the images' :func:`mean_colour`, when the caller has it already.
     """
-    return _near(mean_colour(images), COLOURS['blue'])
+    return _near(mean_colour(images) if mean is None else mean, COLOURS['blue'])
 
 
 def is_goal(image: NDArray[np.uint8]) -> bool:

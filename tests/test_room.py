@@ -178,7 +178,7 @@ def test_mean_colour_is_the_exact_integer_mean() -> None:
     assert np.array_equal(mean_colour(images), exact)
     assert np.array_equal(mean_colour(images[3]), exact[3])
     with pytest.raises(ValueError, match='uint8 images'):
-        mean_colour(images.astype(np.int64) + 256)  # would wrap to the same sums as uint8
+        mean_colour(images.astype(np.int64) + 256)  # summed as given, these would be means above 1
 
 
 def test_stepping_some_robots_leaves_the_others_and_matches_a_full_step() -> None:
