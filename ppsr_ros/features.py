@@ -9,7 +9,11 @@ its test at ``t`` steps ``k+1..2k``, its test at ``t+1`` steps ``k+2..2k+1``, an
   ``(alpha_j, c_j)`` drawn from the training tests.
 * **History features** are a constant 1 (index 0: the ``1_k`` of Eq. 4, which makes
   ``P_{T,H}[:, 0]`` the mean test feature) followed by RBF kernels on the stacked history
-  observations, optionally conditioned on the history's actions like the tests.
+  observations, optionally conditioned on the history's actions like the tests. Optionally
+  (``history_components = r``) each of a history's ``k`` observations is first projected on the
+  ``r`` leading principal axes of the history centres' observations, and the kernels act on the
+  ``k r`` projected values: the window state then costs ``k r`` instead of ``k D`` multiplies a
+  centre (README: *Learning*).
 * **Observation weights** for the indicator of Eqs. (3)/(14): ``w_i(o) = K(o, o^(i)) / Z`` over
   observation centres ``o^(i)``, computed as a softmax in log space (over 900-dimensional stacks the
   kernel values underflow otherwise).
@@ -28,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ['KernelFeatures', 'choose_among', 'distinct_first', 'median_distance', 'median_of', 'median_sample',
-           'row_keys', 'split_trace', 'sq_dists']
+           'principal_axes', 'project_stacked', 'row_keys', 'split_trace', 'sq_dists']
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -133,18 +137,19 @@ class KernelFeatures:
     sigma_test: float
     sigma_hist: float
     sigma_obs: float
+    hist_projection: FloatArray | None = None  # (D, r): the histories' observations projected first, or None
 
     @classmethod
     def fit(cls, parts: dict[str, NDArray], *, n_actions: int, n_basis: int, n_obs_centres: int,
             rng: np.random.Generator, bandwidth_factors: tuple[float, float, float] = (0.4, 0.5, 0.5),
-            bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False
-            ) -> KernelFeatures:
+            bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False,
+            history_components: int = 0) -> KernelFeatures:
         """Choose centres among the distinct training inputs and bandwidths by the median rule."""
         wanted = cls.choose_rows(row_keys(parts, n_actions, history_actions), len(parts['mid_act']), rng,
                                  n_basis=n_basis, n_obs_centres=n_obs_centres, medians=bandwidths is None)
         rows = {name: parts[part][idx] for name, (part, idx) in wanted.items()}
         return cls.from_rows(rows, n_actions=n_actions, bandwidth_factors=bandwidth_factors, bandwidths=bandwidths,
-                             history_actions=history_actions)
+                             history_actions=history_actions, history_components=history_components)
 
     @staticmethod
     def choose_rows(keys: dict[str, NDArray], n_rows: int, rng: np.random.Generator, *, n_basis: int,
@@ -168,16 +173,33 @@ class KernelFeatures:
     @classmethod
     def from_rows(cls, rows: dict[str, NDArray], *, n_actions: int,
                   bandwidth_factors: tuple[float, float, float] = (0.4, 0.5, 0.5),
-                  bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False
-                  ) -> KernelFeatures:
-        """The features from the rows :meth:`choose_rows` named."""
+                  bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False,
+                  history_components: int = 0) -> KernelFeatures:
+        """The features from the rows :meth:`choose_rows` named.
+
+        ``history_components``: 0 for kernels on the raw stacked observations, else the number of
+        principal axes each history observation is projected on (:func:`principal_axes` of the history
+        centres' observations; fewer than the observation's values).
+        """
+        obs_dim = np.shape(rows['obs_centres'])[1]
+        centres = np.array(rows['hist_centres'], np.float64)
+        projection = None
+        if history_components:
+            if not 0 < history_components < obs_dim:
+                raise ValueError(f'history_components must be in 1..{obs_dim - 1} (the observation has {obs_dim} '
+                                 f'values), got {history_components}')
+            projection = principal_axes(centres.reshape(-1, obs_dim), history_components)
+            centres = project_stacked(centres, projection)
         if bandwidths is None:
-            bandwidths = tuple(f * median_of(rows[f'median_{part}'])  # type: ignore[assignment]
+            sample = {part: rows[f'median_{part}'] for part in ('test_obs', 'hist_obs', 'mid_obs')}
+            if projection is not None:
+                sample['hist_obs'] = project_stacked(np.asarray(sample['hist_obs'], np.float64), projection)
+            bandwidths = tuple(f * median_of(sample[part])  # type: ignore[assignment]
                                for f, part in zip(bandwidth_factors, ('test_obs', 'hist_obs', 'mid_obs'), strict=True))
         hist_codes = _codes(rows['hist_actions'], n_actions) if history_actions else np.zeros(0, np.int64)
         return cls(n_actions, np.array(rows['test_centres']), _codes(rows['test_actions'], n_actions),
-                   np.array(rows['hist_centres']), hist_codes, np.array(rows['obs_centres']),
-                   *map(float, bandwidths))  # type: ignore[arg-type]
+                   centres, hist_codes, np.array(rows['obs_centres']),
+                   *map(float, bandwidths), hist_projection=projection)  # type: ignore[arg-type]
 
     @property
     def n_test(self) -> int:
@@ -193,7 +215,9 @@ class KernelFeatures:
         return k * (_codes(actions, self.n_actions)[:, None] == self.test_codes[None, :])
 
     def histories(self, obs: FloatArray, actions: IntArray) -> FloatArray:
-        """``(N, nH)`` history features, the constant first."""
+        """``(N, nH)`` history features of stacked observations ``(N, kD)``, the constant first."""
+        if self.hist_projection is not None:
+            obs = project_stacked(obs, self.hist_projection)
         k = np.exp(-sq_dists(obs, self.hist_centres) / (2.0 * self.sigma_hist ** 2))
         if self.hist_codes.size:
             k = k * (_codes(actions, self.n_actions)[:, None] == self.hist_codes[None, :])
@@ -202,6 +226,26 @@ class KernelFeatures:
     def observation_weights(self, obs: FloatArray) -> FloatArray:
         """``(N, nO)`` normalised kernel weights ``K(o, o^(i)) / Z`` (softmax in log space)."""
         return observation_weights(obs, self.obs_centres, self.sigma_obs)
+
+
+def principal_axes(x: FloatArray, r: int) -> FloatArray:
+    """``(D, r)``: the ``r`` leading principal axes of the rows of ``x`` (orthonormal columns).
+
+    Each axis's sign is fixed (its largest entry in magnitude positive), so the axes do not depend
+    on the sign the SVD happens to return.
+    """
+    _, _, vt = np.linalg.svd(x - x.mean(axis=0), full_matrices=False)
+    axes = vt[:r].T.copy()
+    flip = axes[np.argmax(np.abs(axes), axis=0), np.arange(r)] < 0
+    axes[:, flip] *= -1.0
+    return axes
+
+
+def project_stacked(stacked: FloatArray, projection: FloatArray) -> FloatArray:
+    """``(N, k r)``: each of the ``k`` observations of each stacked row ``(N, k D)`` times ``projection (D, r)``."""
+    d, r = projection.shape
+    n = len(stacked)
+    return (np.asarray(stacked, np.float64).reshape(n, -1, d) @ projection).reshape(n, -1)
 
 
 def observation_weights(obs: FloatArray, centres: FloatArray, sigma: float) -> FloatArray:

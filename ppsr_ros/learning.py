@@ -276,8 +276,10 @@ class SpectralPSR:
     (history/test length; traces need ``2k + 1`` steps), ``n_basis`` (test and history basis
     functions), ``n_obs_centres``, ``n_actions``, ``bandwidth_factors`` (tests, histories, observations:
     times the median distance), ``bandwidths`` (explicit, overriding the factors),
-    ``history_actions`` (condition history features on their actions), ``batch_size``,
-    ``random_state``, ``ridge`` (relative ridge of ``P_HH`` for history-conditional test features).
+    ``history_actions`` (condition history features on their actions), ``history_components``
+    (0, or the principal axes each history observation is projected on before its kernel:
+    :class:`ppsr_ros.features.KernelFeatures`), ``batch_size``, ``random_state``, ``ridge``
+    (relative ridge of ``P_HH`` for history-conditional test features).
 
     Fitted attributes end in ``_``: ``features_``, ``J_``, ``beta_star_``, ``beta_inf_``,
     ``operators_``, ``singular_values_``, ``history_embedding_`` (``J E[phi_T | h]`` as a map of
@@ -289,7 +291,8 @@ class SpectralPSR:
     def __init__(self, *, dim: int = 5, k: int = 3, n_basis: int = 2000, n_obs_centres: int = 500,
                  n_actions: int = 6, bandwidth_factors: tuple[float, float, float] = (0.4, 0.5, 0.5),
                  bandwidths: tuple[float, float, float] | None = None, history_actions: bool = False,
-                 batch_size: int = 1000, random_state: int | None = 0, ridge: float = 1e-3) -> None:
+                 batch_size: int = 1000, random_state: int | None = 0, ridge: float = 1e-3,
+                 history_components: int = 0) -> None:
         self.dim = dim
         self.k = k
         self.n_basis = n_basis
@@ -301,6 +304,7 @@ class SpectralPSR:
         self.batch_size = batch_size
         self.random_state = random_state
         self.ridge = ridge
+        self.history_components = history_components
 
     # -- public ----------------------------------------------------------------------------------
     def fit(self, traces: Traces, *, progress: Progress | None = None) -> SpectralPSR:
@@ -324,7 +328,8 @@ class SpectralPSR:
                 n_basis=self.n_basis, n_obs_centres=self.n_obs_centres, medians=self.bandwidths is None)
             self.features_ = KernelFeatures.from_rows(
                 source.rows(self.k, wanted), n_actions=self.n_actions, bandwidth_factors=self.bandwidth_factors,
-                bandwidths=self.bandwidths, history_actions=self.history_actions)
+                bandwidths=self.bandwidths, history_actions=self.history_actions,
+                history_components=self.history_components)
         with t('estimates'):
             self._estimate(source, rng, report)
         with t('svd'):
@@ -445,11 +450,12 @@ class PriorPSR(SpectralPSR):
                  batch_size: int = 1000, random_state: int | None = 0, m: int = 20,
                  weights: tuple[float, float, float] = (1.0, 1.0, 1.0), scale_weight: float = 1.0,
                  max_iter: int = 300, n_prior: int = 2000, n_pairs: int = 20000,
-                 prior_features: str = 'conditional', label_metric: str = 'room', ridge: float = 1e-3) -> None:
+                 prior_features: str = 'conditional', label_metric: str = 'room', ridge: float = 1e-3,
+                 history_components: int = 0) -> None:
         super().__init__(dim=dim, k=k, n_basis=n_basis, n_obs_centres=n_obs_centres, n_actions=n_actions,
                          bandwidth_factors=bandwidth_factors, bandwidths=bandwidths,
                          history_actions=history_actions, batch_size=batch_size, random_state=random_state,
-                         ridge=ridge)
+                         ridge=ridge, history_components=history_components)
         self.m = m
         self.weights = weights
         self.scale_weight = scale_weight

@@ -41,12 +41,14 @@ _ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'operators': ('f', ('A', 'nO', 'd', 'd')),
     'test_centres': ('f', ('nT', 'kD')),
     'test_codes': ('i', ('nT',)),
-    'hist_centres': ('f', ('nH1', 'kD')),
+    'hist_centres': ('f', ('nH1', 'kR')),
     'hist_codes': ('i', ('nHc',)),
     'obs_centres': ('f', ('nO', 'D')),
     'history_embedding': ('f', ('d', 'nH')),
     'singular_values': ('f', ('nS',)),
 }
+#: the optional projection of the histories' observations (KernelFeatures.hist_projection): R values each
+_PROJECTION_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {'hist_projection': ('f', ('D', 'R'))}
 #: the optional policy (README: Planning and acting): its experience and backed-up values
 _POLICY_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
     'plan_states': ('f', ('nP', 'd')),
@@ -85,6 +87,8 @@ class PsrModel:
             'hist_codes': f.hist_codes, 'obs_centres': f.obs_centres,
             'history_embedding': est.history_embedding_, 'singular_values': est.singular_values_,
         }
+        if f.hist_projection is not None:
+            arrays['hist_projection'] = f.hist_projection
         settings = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(est).items()
                     if not k.endswith('_') and not k.startswith('_')}
         meta = {
@@ -117,7 +121,8 @@ class PsrModel:
         """The model's feature maps (for embeddings and figures)."""
         a, bw = self.arrays, self.meta['bandwidths']
         return KernelFeatures(self.meta['n_actions'], a['test_centres'], a['test_codes'], a['hist_centres'],
-                              a['hist_codes'], a['obs_centres'], bw['test'], bw['history'], bw['observation'])
+                              a['hist_codes'], a['obs_centres'], bw['test'], bw['history'], bw['observation'],
+                              hist_projection=a.get('hist_projection'))
 
     # -- policy ------------------------------------------------------------------------------------
     def attach_policy(self, experience: Transitions, policy: Policy, **info: Any) -> None:
@@ -330,13 +335,19 @@ def _validate_shapes(path: Path, model: PsrModel) -> None:
         dims = {
             'd': d, 'nT': n_t, 'A': meta['n_actions'], 'nO': a['obs_centres'].shape[0], 'D': meta['obs_dim'],
             'kD': meta['k'] * meta['obs_dim'], 'nH1': a['hist_centres'].shape[0], 'nH': a['hist_centres'].shape[0] + 1,
+            'R': a['hist_projection'].shape[-1] if 'hist_projection' in a else meta['obs_dim'],
             'nHc': a['hist_codes'].shape[0], 'nS': a['singular_values'].shape[0],
         }
     except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise ModelError(f'{path}: malformed arrays ({exc})') from exc
+    dims['kR'] = meta['k'] * dims['R']
     if dims['nHc'] not in (0, dims['nH1']):
         raise ModelError(f'{path}: hist_codes has {dims["nHc"]} entries, expected 0 or {dims["nH1"]}')
     specs = dict(_ARRAYS)
+    if 'hist_projection' in a:
+        if not 0 < dims['R'] < dims['D']:
+            raise ModelError(f'{path}: hist_projection has {dims["R"]} axes, expected 1..{dims["D"] - 1}')
+        specs.update(_PROJECTION_ARRAYS)
     if 'policy' in meta:
         missing = [k for k in _POLICY_ARRAYS if k not in a]
         if missing:

@@ -16,7 +16,8 @@ offline evaluation and in ``belief_runtime``:
     The model's own history-to-state map ``J E[phi_T | h] = history_embedding . phi_H(h)`` applied
     to the last ``k`` observations (padded with the first one early on): non-recursive, the
     regression the P-PSR priors act on. Models whose history features depend on actions cannot
-    use it (the padding has no actions).
+    use it (the padding has no actions). A model learned with ``history_components`` projects each
+    observation once, as it comes, and keeps the projections (:class:`ppsr_ros.features.KernelFeatures`).
 
 Every row is computed by the same row functions whatever the batch (:mod:`ppsr_ros._kernels`), so
 one live episode and a row of the vectorised evaluation get the same states bit for bit.
@@ -74,6 +75,7 @@ class StateTracker:
         k: window length (the model's history length).
         pad_action: the world's no-op, used to pad the ``window-filter`` early on (None: no padding).
         hist_centres, sigma_hist, embedding: the history features and ``history_embedding`` (``window``).
+        hist_projection: ``(D, r)``, the history observations' projection when the model has one (``window``).
 
     Raises:
         ValueError: on an unknown kind, or ``window`` without the history map.
@@ -81,7 +83,7 @@ class StateTracker:
 
     def __init__(self, filt: BeliefFilter, kind: str, *, k: int, pad_action: int | None = None,
                  hist_centres: FloatArray | None = None, sigma_hist: float | None = None,
-                 embedding: FloatArray | None = None) -> None:
+                 embedding: FloatArray | None = None, hist_projection: FloatArray | None = None) -> None:
         if kind not in STATE_KINDS:
             raise ValueError(f'unknown state kind {kind!r}; expected one of {STATE_KINDS}')
         if k < 1:
@@ -91,12 +93,21 @@ class StateTracker:
         self.k = int(k)
         self.pad_action = pad_action
         self.obs_dim = int(filt.obs_centres.shape[1])
+        self._proj: FloatArray | None = None
+        self._width = self.obs_dim  # values the window keeps of each observation
         if kind == 'window':
             if hist_centres is None or sigma_hist is None or embedding is None:
                 raise ValueError('the window state needs the history centres, bandwidth and embedding')
+            if hist_projection is not None:
+                self._proj = np.ascontiguousarray(hist_projection, np.float64)
+                if self._proj.ndim != 2 or self._proj.shape[0] != self.obs_dim:
+                    raise ValueError(f'a history projection of shape {self._proj.shape} does not take '
+                                     f'{self.obs_dim} observation values')
+                self._width = self._proj.shape[1]
             c = np.asarray(hist_centres, np.float64)
-            if c.shape[1] != self.k * self.obs_dim:
-                raise ValueError(f'history centres of {c.shape[1]} values do not stack k = {k} observations')
+            if c.shape[1] != self.k * self._width:
+                raise ValueError(f'history centres of {c.shape[1]} values do not stack k = {k} observations '
+                                 f'of {self._width}')
             s2 = float(sigma_hist) ** 2
             self._hct = np.ascontiguousarray(c.T / s2)
             self._hc2 = (c * c).sum(1) / (2.0 * s2)
@@ -119,7 +130,7 @@ class StateTracker:
             raise ValueError('the window state needs history features without actions (history_actions = False)')
         return cls(model.make_filter(), kind, k=int(model.meta['k']), pad_action=get_world(model.meta['world']).noop,
                    hist_centres=a['hist_centres'], sigma_hist=float(model.meta['bandwidths']['history']),
-                   embedding=a['history_embedding'])
+                   embedding=a['history_embedding'], hist_projection=a.get('hist_projection'))
 
     @property
     def dim(self) -> int:
@@ -143,7 +154,7 @@ class StateTracker:
             # each row's last k observations in a ring: slot _oldest[i] holds row i's oldest (the next to be
             # overwritten); a step writes one observation instead of shifting the window (10,000 rows of
             # 3 x 300 values: 27 ms a step shifted, 6 ms in the ring)
-            self._obs = np.repeat(obs[:, None, :], self.k, axis=1)
+            self._obs = np.repeat(self._project(obs)[:, None, :], self.k, axis=1)
             self._oldest = np.zeros(n, np.intp)
             self._ahead = np.zeros(n, np.int8)  # 1: prepared for the next window, 2: for this one
             self._acc: FloatArray | None = None
@@ -160,7 +171,7 @@ class StateTracker:
         if self.kind != 'window' or self.k == 1:
             return
         idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
-        m = (self.k - 1) * self.obs_dim
+        m = (self.k - 1) * self._width
         if self._acc is None:
             self._acc = np.zeros((self.n, self._hct.shape[1]))
         self._acc[idx] = _kernels.dots(self._windows(idx)[:, 1:].reshape(len(idx), m), self._hct[:m])
@@ -184,7 +195,7 @@ class StateTracker:
             self._act[idx] = np.concatenate([self._act[idx, 1:], actions[:, None]], axis=1)
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
         else:
-            self._obs[idx, self._oldest[idx]] = obs
+            self._obs[idx, self._oldest[idx]] = self._project(obs)
             self._oldest[idx] = (self._oldest[idx] + 1) % self.k
             self._ahead[idx] = np.where(self._ahead[idx] == 1, 2, 0)
 
@@ -211,7 +222,7 @@ class StateTracker:
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
         out = np.empty((len(idx), self._emb_t.shape[1]))
         ready = self._ahead[idx] == 2  # prepared: only the newest observation's share is left to sum
-        done = (self.k - 1) * self.obs_dim
+        done = (self.k - 1) * self._width
         for part, prepared in ((np.flatnonzero(~ready), False), (np.flatnonzero(ready), True)):
             for at in np.array_split(part, -(-len(part) // _WINDOW_ROWS)) if len(part) else ():
                 share = idx[at]
@@ -220,8 +231,12 @@ class StateTracker:
                                         self._h_scale, self._emb_t, acc, done)
         return out
 
+    def _project(self, obs: FloatArray) -> FloatArray:
+        """What the window keeps of each observation: itself, or its projection (row by row, in a fixed order)."""
+        return obs if self._proj is None else _kernels.dots(obs, self._proj)
+
     def _windows(self, rows: NDArray[np.intp]) -> FloatArray:
-        """``(len(rows), k, D)``: each row's last ``k`` observations, oldest first."""
+        """``(len(rows), k, D)`` (``k, r`` projected): each row's last ``k`` observations, oldest first."""
         return self._obs[rows[:, None], (self._oldest[rows, None] + np.arange(self.k)) % self.k]
 
     def _check(self, obs: FloatArray) -> FloatArray:

@@ -98,7 +98,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
     episodes, _ = load_episodes([Path(bag)], world, min_steps=7)
     traces = subsample(make_traces(episodes, 7), 5000, seed)
     models = []
-    for method in ('spectral', 'ppsr'):
+    for method in args.methods:
         t = time.monotonic()
         kept = out_dir / 'models' / f'{task}_{method}_learned_seed{seed}.npz'
         if args.reuse_models and kept.exists():
@@ -106,7 +106,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             print(f'[{task} seed {seed}] reused the learned {method} model {kept}', flush=True)
         else:
             learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout,
-                                  protocol=None, sources=[{'bag': bag}])
+                                  history_components=args.history_components, protocol=None, sources=[{'bag': bag}])
             learned.save(kept, overwrite=True)
             print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
         for proto in args.protocols:
@@ -131,7 +131,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
                             report=lambda r: print(f'  {r["name"]:44s} mean {r["mean_steps"]:6.1f} success '
                                                    f'{r["success_rate"]:.1%} x opt {r["ratio_to_optimal"]:.2f}',
                                                    flush=True))
-    result.update(task=task, bag=bag, commit=_commit())
+    result.update(task=task, bag=bag, commit=_commit(), history_components=args.history_components)
     result['belief_quality'] = {name: belief_quality(m, layout, seed) for name, m in models if '_best_' in name}
     result['policies'] = {name: {k: v for k, v in m.meta['policy'].items() if k != 'selection'}
                           for name, m in models}
@@ -155,6 +155,10 @@ def main() -> None:
                         help='load the models kept in <out>/models/ (learned; planned with the same protocol and '
                              'budget) instead of making them again')
     parser.add_argument('--protocols', nargs='+', default=['paper', 'best'], choices=['paper', 'best'])
+    parser.add_argument('--methods', nargs='+', default=['spectral', 'ppsr'], choices=['spectral', 'ppsr'])
+    parser.add_argument('--history-components', type=int, default=0, metavar='R',
+                        help='project each history observation on R principal axes (ppsr train '
+                             '--history-components; default 0: none)')
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     parser.add_argument('--scheduler', default=None, help='run the cells as Dask tasks: a scheduler address or '
                         'local:N (the cells are independent; each writes its own file)')

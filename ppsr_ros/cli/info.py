@@ -55,7 +55,9 @@ def _model_info(path: Path) -> int:
           f'{m["obs_dim"]} values per observation, {m["n_actions"]} actions')
     a = model.arrays
     print(f'features:  {a["test_centres"].shape[0]} test and {a["hist_centres"].shape[0]} history basis functions, '
-          f'{a["obs_centres"].shape[0]} observation centres')
+          f'{a["obs_centres"].shape[0]} observation centres'
+          + (f'; history observations projected on {a["hist_projection"].shape[1]} principal axes'
+             if 'hist_projection' in a else ''))
     print('bandwidths: ' + ', '.join(f'{k} {v:.4g}' for k, v in m['bandwidths'].items()))
     t = m['training']
     bags = ', '.join(src['bag'] for src in m['sources'])

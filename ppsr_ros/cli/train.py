@@ -35,6 +35,9 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                             '(default 0: all)')
     train.add_argument('--basis', type=COUNT0, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
     train.add_argument('--obs-centres', type=COUNT0, default=0, help='observation centres (default 500 room / 12 pen)')
+    train.add_argument('--history-components', type=COUNT0, default=0, metavar='R',
+                       help='project each history observation on its R leading principal axes before the history '
+                            'kernels (a cheaper window state; default 0: no projection)')
     train.add_argument('--m', type=COUNT, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
     train.add_argument('--iters', type=COUNT0, default=300, help='P-PSR: L-BFGS iterations (default 300)')
     train.add_argument('--weights', type=_number(0.0), nargs=3, default=[1.0, 1.0, 1.0],
@@ -121,7 +124,9 @@ def cmd_train(args: argparse.Namespace) -> int:
           f'from {loaded.episodes} episodes of {len(paths)} bag(s), world {world}'
           + (f', on {args.scheduler}' if args.scheduler else ''))
     print(f'  features: {len(a["test_centres"])} basis functions, {len(a["obs_centres"])} observation centres; '
-          f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}')
+          f'bandwidths test {bw["test"]:.3g}, history {bw["history"]:.3g}, observation {bw["observation"]:.3g}'
+          + (f'; history observations projected on {a["hist_projection"].shape[1]} principal axes'
+             if 'hist_projection' in a else ''))
     if 'losses_after' in t:
         for key in t['losses_before']:
             print(f'  {key:20s} {t["losses_before"][key]:10.4g} -> {t["losses_after"][key]:10.4g}')
@@ -179,7 +184,8 @@ def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: s
         model = train_model(
             traces, world=world, method=args.method, dim=args.dim, seed=args.seed,
             layout=layouts.pop() if len(layouts) == 1 else None, k=k, n_basis=args.basis or None,
-            n_obs_centres=args.obs_centres or None, m=args.m, iters=args.iters, weights=args.weights,
+            n_obs_centres=args.obs_centres or None, history_components=args.history_components, m=args.m,
+            iters=args.iters, weights=args.weights,
             protocol=None if args.no_plan else args.protocol, plan_traces=args.plan_traces,
             plan_steps=args.plan_steps, best=best, neighbours=args.neighbours or 10, gamma=args.gamma or 0.95,
             sources=[{'bag': str(p), 'metadata_sha256': _file_digest(p)} for p in paths],
