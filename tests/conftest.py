@@ -228,3 +228,15 @@ def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
                         n_obs_centres=80, iters=60, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'small_room.npz')
+
+
+@pytest.fixture(scope='session')
+def projected_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small P-PSR model's learning with its history observations projected on 20 principal axes (no policy)."""
+    from ppsr_ros.traces import load_episodes, make_traces
+    from ppsr_ros.training import train_model
+
+    episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
+    model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
+                        n_obs_centres=80, iters=60, history_components=20, protocol=None)
+    return model.save(tmp_path_factory.mktemp('model') / 'projected_room.npz')

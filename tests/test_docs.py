@@ -14,7 +14,7 @@ def test_the_model_format_lists_every_array_with_its_dtype_and_shape() -> None:
     text = (REPO / 'docs' / 'model_format.md').read_text()
     rows = re.findall(r'^\| `(\w+)` \| (float|int|bool) \| ([^|]+) \|', text, flags=re.M)
     documented = {name: (kind, shape.strip()) for name, kind, shape in rows}
-    specs = {**model._ARRAYS, **model._POLICY_ARRAYS, **model._POSE_ARRAYS}
+    specs = {**model._ARRAYS, **model._PROJECTION_ARRAYS, **model._POLICY_ARRAYS, **model._POSE_ARRAYS}
     assert sorted(documented) == sorted(specs)
     kinds = {'f': 'float', 'i': 'int', 'b': 'bool'}
     for name, (kind, shape) in specs.items():

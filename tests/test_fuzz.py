@@ -311,12 +311,54 @@ def test_a_damaged_zip_member_is_refused(tmp_path: Path, model: Path) -> None:
         load_model(damaged)
 
 
+def test_a_history_projection_is_trained_shown_and_kept(capsys, tmp_path: Path, room_bag: Path) -> None:
+    """``ppsr train --history-components R``: the model has R axes, says so, and ``ppsr info`` shows them."""
+    out = tmp_path / 'p.npz'
+    rc, text, _ = run(capsys, 'train', str(room_bag), '--out', str(out), '--history-components', '12',
+                      *fuzz_inputs.MODEL_TRAIN_ARGS)
+    assert rc == 0 and 'history observations projected on 12 principal axes' in text
+    assert load_model(out).arrays['hist_projection'].shape == (300, 12)
+    rc, text, _ = run(capsys, 'info', str(out))
+    assert rc == 0 and 'history observations projected on 12 principal axes' in text
+    rc, _, err = run(capsys, 'train', str(room_bag), '--out', str(out), '--history-components', '300',
+                     *fuzz_inputs.MODEL_TRAIN_ARGS)
+    assert refused_in_one_line(rc, err) and 'history_components must be in 1..299' in err, err
+
+
+@pytest.mark.parametrize('damage', ['dropped', 'fewer axes', 'as many axes as values', 'a vector', 'another size'])
+def test_a_history_projection_that_does_not_fit_is_refused(tmp_path: Path, projected_room_model: Path,
+                                                           damage: str) -> None:
+    from ppsr_ros.model import PsrModel
+
+    base = load_model(projected_room_model)
+    arrays = dict(base.arrays)
+    p = arrays['hist_projection']
+    if damage == 'dropped':
+        del arrays['hist_projection']
+    else:
+        arrays['hist_projection'] = {'fewer axes': p[:, :19], 'as many axes as values': np.eye(300),
+                                     'a vector': p[:, 0], 'another size': p[:299]}[damage]
+    meta = json.loads(json.dumps(base.meta))
+    meta['model_id'] = PsrModel(meta, arrays).model_id
+    path = tmp_path / 'edit.npz'
+    with open(path, 'wb') as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+    want = {'dropped': r'hist_centres has shape \(\d+, 60\), expected \(\d+, 900\)',
+            'fewer axes': r'hist_centres has shape \(\d+, 60\), expected \(\d+, 57\)',
+            'as many axes as values': 'hist_projection has 300 axes, expected 1..299',
+            'a vector': 'hist_projection has 300 axes, expected 1..299',
+            'another size': r'hist_projection has shape \(299, 20\), expected \(300, 20\)'}[damage]
+    with pytest.raises(ModelError, match=want):
+        load_model(path)
+
+
 # -- command-line values ------------------------------------------------------------------------------
 #: option -> (lowest valid value, highest valid value, integer?)
 RANGES = {
     ('train', '--dim'): (1, math.inf, True), ('train', '--k'): (1, math.inf, True),
     ('train', '--traces'): (0, math.inf, True), ('train', '--m'): (1, math.inf, True),
     ('train', '--iters'): (0, math.inf, True), ('train', '--seed'): (0, 2**32 - 1, True),
+    ('train', '--history-components'): (0, math.inf, True),
     ('train', '--neighbours'): (1, math.inf, True), ('train', '--plan-traces'): (1, math.inf, True),
     ('train', '--gamma'): (0.0, 1.0, False), ('train', '--explore'): (0.0, 1.0, False),
     ('evaluate', '--episodes'): (1, math.inf, True),

@@ -249,3 +249,42 @@ def test_the_filter_and_look_up_refuse_or_answer_any_shape(n: int, d: int, m: in
         assert d != 3 or (np.isnan(fill) and n > 0)
     else:
         assert d == 3 and (n == 0 or not np.isnan(fill)) and actions.shape == (n,) and set(actions.tolist()) <= {0, 1}
+
+
+def test_principal_axes_are_the_covariances_leading_eigenvectors() -> None:
+    from ppsr_ros.features import principal_axes
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(400, 6)) @ np.diag([5.0, 3.0, 2.0, 1.0, 0.5, 0.1]) @ np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    p = principal_axes(x + 7.0, 3)  # the mean does not move them
+    values, vectors = np.linalg.eigh(np.cov(x.T))
+    want = vectors[:, ::-1][:, :3]
+    np.testing.assert_allclose(np.abs(p.T @ want), np.eye(3), atol=1e-9)
+    assert (p[np.argmax(np.abs(p), axis=0), np.arange(3)] > 0).all()  # the signs fixed
+    np.testing.assert_allclose(principal_axes(-x, 3), p, atol=1e-12)  # the sign is not the SVD's
+
+
+def test_projected_history_features_are_the_kernel_of_the_projected_observations() -> None:
+    from ppsr_ros.features import KernelFeatures
+
+    rng = np.random.default_rng(5)
+    obs = rng.random((60, 2, 8))  # histories of k = 2 observations of 8 values
+    rows = {'test_centres': obs[:5].reshape(5, -1), 'test_actions': np.zeros((5, 2), np.int64),
+            'hist_centres': obs[:30].reshape(30, -1), 'hist_actions': np.zeros((30, 2), np.int64),
+            'obs_centres': obs[:10, 0], 'median_test_obs': obs.reshape(60, -1), 'median_hist_obs': obs.reshape(60, -1),
+            'median_mid_obs': obs[:, 0]}
+    f = KernelFeatures.from_rows(rows, n_actions=2, history_components=3)
+    x = obs[:30].reshape(60, 8)
+    _, _, vt = np.linalg.svd(x - x.mean(0))
+    np.testing.assert_allclose(np.abs(f.hist_projection.T @ vt[:3].T), np.eye(3), atol=1e-9)
+    proj = obs @ f.hist_projection  # (60, 2, 3)
+    h, c = proj[30:].reshape(30, 6), proj[:30].reshape(30, 6)
+    d = np.sqrt(((proj.reshape(60, 1, 6) - proj.reshape(1, 60, 6)) ** 2).sum(-1))[np.triu_indices(60, 1)]
+    assert f.sigma_hist == pytest.approx(0.5 * np.median(d), rel=1e-9)  # the median rule, on the projections
+    want = np.exp(-((h[:, None] - c[None]) ** 2).sum(-1) / (2 * f.sigma_hist ** 2))
+    got = f.histories(obs[30:].reshape(30, -1), np.zeros((30, 2), np.int64))
+    np.testing.assert_allclose(got[:, 0], 1.0)
+    np.testing.assert_allclose(got[:, 1:], want, rtol=1e-9, atol=1e-12)
+    for bad in (8, 9, -1):
+        with pytest.raises(ValueError, match=r'history_components must be in 1\.\.7 \(the observation has 8 values\)'):
+            KernelFeatures.from_rows(rows, n_actions=2, history_components=bad)

@@ -35,11 +35,26 @@ def test_one_live_row_equals_its_batch_row_bit_for_bit(small_room_model: Path, w
         np.testing.assert_array_equal(_track(StateTracker.from_model(model, kind), one, 5)[0], batch[i])
 
 
-def test_window_state_in_shares_equals_it_at_once(small_room_model: Path, walks, monkeypatch) -> None:
+@pytest.fixture(params=['raw', 'projected'])
+def window_model(request: pytest.FixtureRequest) -> Path:
+    """The small room model, and one whose history observations are projected (``history_components``)."""
+    return request.getfixturevalue('small_room_model' if request.param == 'raw' else 'projected_room_model')
+
+
+def test_one_projected_live_row_equals_its_batch_row_bit_for_bit(projected_room_model: Path, walks) -> None:
+    model = load_model(projected_room_model)
+    batch = _track(StateTracker.from_model(model, 'window'), walks, 5)
+    for i in (0, 7, 11):
+        one = type(walks)(*(getattr(walks, f)[i:i + 1] for f in ('actions', 'observations', 'states', 'collided',
+                                                                 'episode', 'start')))
+        np.testing.assert_array_equal(_track(StateTracker.from_model(model, 'window'), one, 5)[0], batch[i])
+
+
+def test_window_state_in_shares_equals_it_at_once(window_model: Path, walks, monkeypatch) -> None:
     """The window state is computed a share of rows at a time; the shares' edges change no bit, in any row order."""
     from ppsr_ros import states
 
-    model = load_model(small_room_model)
+    model = load_model(window_model)
     whole = _track(StateTracker.from_model(model, 'window'), walks, 5)
     tracker = StateTracker.from_model(model, 'window')
     _track(tracker, walks, 5)
@@ -49,10 +64,10 @@ def test_window_state_in_shares_equals_it_at_once(small_room_model: Path, walks,
     np.testing.assert_array_equal(tracker.states(rows), whole[rows])
 
 
-def test_prepared_window_state_equals_it_at_once(small_room_model: Path, walks) -> None:
+def test_prepared_window_state_equals_it_at_once(window_model: Path, walks) -> None:
     """``prepare`` sums the next window's older observations ahead; the state after the next step is the same bit
     for bit, in a batch and in one live row, and a prepared sum is never used for any other window."""
-    model = load_model(small_room_model)
+    model = load_model(window_model)
     plain, ahead = StateTracker.from_model(model, 'window'), StateTracker.from_model(model, 'window')
     one = StateTracker.from_model(model, 'window')
     for t in (plain, ahead):
@@ -76,8 +91,8 @@ def test_prepared_window_state_equals_it_at_once(small_room_model: Path, walks) 
         np.testing.assert_array_equal(ahead.states(), plain.states())
 
 
-def test_window_state_is_the_models_history_map(small_room_model: Path, walks) -> None:
-    model = load_model(small_room_model)
+def test_window_state_is_the_models_history_map(window_model: Path, walks) -> None:
+    model = load_model(window_model)
     k = int(model.meta['k'])
     got = _track(StateTracker.from_model(model, 'window'), walks, 5)
     # the history of the last k observations o_3, o_4, o_5 (split_trace counts o_1 as its first)
@@ -120,3 +135,31 @@ def test_wrong_shapes_are_refused(small_room_model: Path, kind: str) -> None:
         tracker.step(np.zeros(1, np.int64), np.zeros((2, 300)))
     with pytest.raises(ValueError, match='unknown state kind'):
         StateTracker.from_model(load_model(small_room_model), 'drifting')
+
+
+def test_a_projected_window_state_is_the_kernel_on_the_projected_observations(projected_room_model: Path,
+                                                                              walks) -> None:
+    """Against the definition, written out: each of the last k observations times the projection, the RBF kernel
+    of the stacked projections against the centres, the embedding of [1, kernels]."""
+    model = load_model(projected_room_model)
+    a, k = model.arrays, int(model.meta['k'])
+    p = a['hist_projection']
+    assert p.shape == (300, 20) and a['hist_centres'].shape[1] == k * 20
+    np.testing.assert_allclose(p.T @ p, np.eye(20), atol=1e-12)  # orthonormal axes
+    got = _track(StateTracker.from_model(model, 'window'), walks, 5)
+    z = np.concatenate([walks.observations[:, t] @ p for t in (3, 4, 5)], axis=1)
+    d2 = ((z[:, None, :] - a['hist_centres'][None, :, :]) ** 2).sum(-1)
+    phi = np.exp(-d2 / (2 * model.meta['bandwidths']['history'] ** 2))
+    want = np.concatenate([np.ones((len(z), 1)), phi], 1) @ a['history_embedding'].T
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_a_projection_that_does_not_fit_is_refused(small_room_model: Path) -> None:
+    a = load_model(small_room_model).arrays
+    f = load_model(small_room_model).make_filter()
+    with pytest.raises(ValueError, match=r'a history projection of shape \(299, 20\) does not take 300'):
+        StateTracker(f, 'window', k=3, hist_centres=np.zeros((5, 60)), sigma_hist=1.0,
+                     embedding=np.zeros((4, 6)), hist_projection=np.zeros((299, 20)))
+    with pytest.raises(ValueError, match='history centres of 900 values do not stack k = 3 observations of 20'):
+        StateTracker(f, 'window', k=3, hist_centres=a['hist_centres'], sigma_hist=1.0,
+                     embedding=a['history_embedding'], hist_projection=np.zeros((300, 20)))
