@@ -4,6 +4,7 @@
                                       [--seeds 0 1 2] [--episodes 10000] [--protocols paper best]
     python scripts/reproduce_paper.py --summarise [FOLDER]  # only rebuild FOLDER/README.md (results/evaluation)
     python scripts/reproduce_paper.py ... --scheduler local:2   # the cells as tasks on a Dask cluster
+    python scripts/reproduce_paper.py ... --methods ppsr --history-components 56 --out DIR  # a variant's cells
 
 For each task (room layout, or ``pen``) and training seed: one spectral and one P-PSR model at
 d = ``--dim`` (m = 20, 5000 training traces of 7 steps, the paper's feature sizes), each planned
@@ -269,15 +270,22 @@ def summarise(folder: Path = OUT) -> None:
                 name += f' on {a["starts"]} starts; exact on {100 * exact:.1f} %, proven ≥ {low:.2f}'
             lines.append(f'| {name} | {a.get("protocol", "")} | {settings} | {cell(vals["mean_steps"])} | '
                          f'{cell(vals["success_rate"], True)} | {cell(vals["ratio_to_optimal"])} |')
-        lines += ['', 'P-PSR against spectral, paired over the same starts and seeds (mean difference of steps, '
-                  'negative: P-PSR needs fewer; 95 % bootstrap interval):', '',
-                  '| protocol | P-PSR - spectral steps | 95 % interval |', '| --- | --- | --- |']
+        components = {r.get('history_components', 0) for r in runs}
+        if components != {0}:
+            lines += ['', 'History observations projected on '
+                      + ' / '.join(str(c) for c in sorted(components)) + ' principal axes (`--history-components`).']
+        paired = []
         for proto in ('paper', 'best'):
             have = [{x.get('model') for x in r['agents']} for r in runs]
-            if not all(f'ppsr_{proto}_seed{r["seed"] - 100}' in h for r, h in zip(runs, have, strict=True)):
+            if not all({f'ppsr_{proto}_seed{r["seed"] - 100}', f'spectral_{proto}_seed{r["seed"] - 100}'} <= h
+                       for r, h in zip(runs, have, strict=True)):  # both methods, every seed (--methods may omit one)
                 continue
             d = paired_all(runs, proto)
-            lines.append(f'| {proto} | {d[0]:+.2f} | {d[1]:+.2f} .. {d[2]:+.2f} |')
+            paired.append(f'| {proto} | {d[0]:+.2f} | {d[1]:+.2f} .. {d[2]:+.2f} |')
+        if paired:
+            lines += ['', 'P-PSR against spectral, paired over the same starts and seeds (mean difference of steps, '
+                      'negative: P-PSR needs fewer; 95 % bootstrap interval):', '',
+                      '| protocol | P-PSR - spectral steps | 95 % interval |', '| --- | --- | --- |', *paired]
         lines += ['', 'Belief quality (10-NN R² of the pose after 10 steps of held-out simulated walks; '
                   'mean over seeds):', '',
                   '| model | state | ' + ('angle R² | — |' if world == 'pen' else 'position R² | heading R² |'),
