@@ -232,9 +232,12 @@ def _dots_columns_parallel(obs, ct, out, width, resume):  # noqa: ANN001, ANN202
         _dots_rows(obs, ct, out, 0, obs.shape[0], b * width, min(n_out, (b + 1) * width), resume)
 
 
-_SPLIT_COLUMNS = 1 << 18  # multiply-adds from which a few rows' columns are spread over threads, one block
+_SPLIT_COLUMNS = 1 << 16  # multiply-adds from which a few rows' columns are spread over threads, one block
 # each (benchmarks/filter_step.py; narrower blocks read ct in short strided runs and were slower: 256 columns of
-# 2000 took 541 us against 333 for 1000 with 2 threads, one row of 900 values)
+# 2000 took 541 us against 333 for 1000 with 2 threads, one row of 900 values). 1 << 18 until a projected history
+# map's newest share (56 x 2000, read from memory after the look-up) came below it: split, its live step (step,
+# state, look-up) took 161-181 against 195-243 us, five alternations
+_SPLIT_LOGITS = 1 << 18  # but the filter's live logits (300 x 500) stay one serial call: split, no faster
 _MIN_COLUMNS = 512  # and no block narrower than this, however many cores
 
 
@@ -289,7 +292,7 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = 
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     tops = np.empty(len(obs))
-    if len(obs) > 8 or (acc is None and len(obs) * ct.size < _SPLIT_COLUMNS):  # one call: the filter's live step
+    if len(obs) > 8 or (acc is None and len(obs) * ct.size < _SPLIT_LOGITS):  # one call: the filter's live step
         out = np.empty((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
         run = _logits_parallel if len(obs) > 8 else _logits_serial
         run(obs, ct, c2, out, tops, _row_block(len(obs)), acc is not None)
