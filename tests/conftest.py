@@ -232,11 +232,14 @@ def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope='session')
 def projected_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The small P-PSR model's learning with its history observations projected on 20 principal axes (no policy)."""
+    """The small P-PSR model with its history observations projected on 20 principal axes, planned alike."""
+    from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
     from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
+    best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
+                        neighbours=(4,), gammas=(0.9,), explores=(0.0,))
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
-                        n_obs_centres=80, iters=60, history_components=20, protocol=None)
+                        n_obs_centres=80, iters=60, history_components=20, protocol='best', best=best)
     return model.save(tmp_path_factory.mktemp('model') / 'projected_room.npz')

@@ -16,13 +16,17 @@ pytestmark = [pytest.mark.topic]
 MAX_STEPS = 25
 
 
+def _exploring(path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The model acting with exploration (a random allowed action on a quarter of the steps), so that the
+    live path must draw its exploration as the offline evaluation does, step for step."""
+    model = load_model(path)
+    model.meta['policy']['explore'] = 0.25
+    return model.save(tmp_path_factory.mktemp('exploring') / f'{path.stem}_exploring.npz')
+
+
 @pytest.fixture(scope='module')
 def model_path(small_room_model: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The small model, acting with exploration (a random allowed action on a quarter of the steps), so
-    that the live path must draw its exploration as the offline evaluation does, step for step."""
-    model = load_model(small_room_model)
-    model.meta['policy']['explore'] = 0.25
-    return model.save(tmp_path_factory.mktemp('exploring') / 'small_room_exploring.npz')
+    return _exploring(small_room_model, tmp_path_factory)
 
 
 def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -66,10 +70,20 @@ def _runtime_args(ns: str, model_path: Path, starts: np.ndarray, subscribers: in
 
 
 def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, processes) -> None:
+    _live_equals_offline(model_path, executor, processes, '/runtime_eq')
+
+
+def test_live_actions_equal_the_offline_evaluation_with_a_projected_history_map(
+        projected_room_model: Path, tmp_path_factory: pytest.TempPathFactory, executor, processes) -> None:
+    path = _exploring(projected_room_model, tmp_path_factory)
+    assert 'hist_projection' in load_model(path).arrays
+    _live_equals_offline(path, executor, processes, '/runtime_eq_projected')
+
+
+def _live_equals_offline(model_path: Path, executor, processes, ns: str) -> None:
     starts = _choose_starts(model_path)
     offline, success = _offline(model_path, starts)
     assert not np.array_equal(offline, _offline(model_path, starts, greedy=True)[0])  # some steps explored
-    ns = '/runtime_eq'
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
     await_labels(executor, probe, ns, got['gt'])
