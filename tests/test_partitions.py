@@ -36,10 +36,12 @@ def _relative(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.slow
-def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit() -> None:
-    # P-PSR: the spectral path and the priors' rows too (the worker-kill test below fits a spectral one)
+@pytest.mark.parametrize('components', [0, 12])
+def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit(components: int) -> None:
+    # P-PSR: the spectral path and the priors' rows too (the worker-kill test below fits a spectral one); with
+    # and without a projection of the history observations
     def make() -> PriorPSR:
-        return PriorPSR(**SMALL, max_iter=25)
+        return PriorPSR(**SMALL, max_iter=25, history_components=components)
 
     memory = make().fit(_in_memory(BAGS, 1200, 5))
     with BagPartitions(BAGS, world='room', k=3, runner=SerialRunner(), traces=1200, seed=5) as source:
@@ -48,6 +50,10 @@ def test_partitions_in_this_process_are_the_in_memory_model_bit_for_bit() -> Non
     for name in FITTED:
         assert np.array_equal(getattr(memory, name), getattr(parts, name)), name
     assert np.array_equal(memory.features_.test_centres, parts.features_.test_centres)
+    assert np.array_equal(memory.features_.hist_centres, parts.features_.hist_centres)
+    if components:
+        assert np.array_equal(memory.features_.hist_projection, parts.features_.hist_projection)
+        assert parts.features_.hist_centres.shape[1] == 3 * components
     assert memory.features_.sigma_obs == parts.features_.sigma_obs
     # the same traces with one bag left out: another model (a partition that is lost cannot go unnoticed)
     with BagPartitions(BAGS[:1], world='room', k=3, runner=SerialRunner(), traces=1200, seed=5) as source:
