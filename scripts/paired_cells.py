@@ -6,6 +6,8 @@ For each seed, the agent ``<model>_seed<s>`` of ``<task>_seed<s>.json`` in both 
 have the same starts: the same episodes and evaluation seed): mean steps, success and the ratio to the
 optimum of each, and ``steps(new) - steps(base)`` with a 95 % bootstrap interval over the starts; then
 the same over all the seeds together (starts resampled within each seed). Prints a Markdown table.
+``--base-optimum``: the new cell's ratio over the base cell's optimum (the same starts: for a new cell
+whose optimum was searched on fewer of them).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ def main() -> int:
     parser.add_argument('--task', default='paper')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--model', default='ppsr_best', help='METHOD_PROTOCOL of the agent (default ppsr_best)')
+    parser.add_argument('--base-optimum', action='store_true',
+                        help="the new agent's ratio over the base cell's optimum (on the base's optimum starts)")
     args = parser.parse_args()
     print('| seed | base steps | base success | base x opt | new steps | new success | new x opt | '
           'new - base (95 % interval) |\n| --- | --- | --- | --- | --- | --- | --- | --- |')
@@ -57,6 +61,9 @@ def main() -> int:
             print(f'paired_cells: seed {s}: the cells have other starts (seed, episodes, cap {starts[0]} against '
                   f'{starts[1]})', file=sys.stderr)
             return 1
+        if args.base_optimum:
+            optimum = np.asarray(next(a for a in cb['agents'] if a['method'] == 'optimal')['steps'], float)
+            n = {**n, 'ratio_to_optimal': float(np.mean(n['steps'][:len(optimum)])) / float(optimum.mean())}
         d = np.asarray(n['steps'], float) - np.asarray(b['steps'], float)
         diffs.append(d)
         mean, lo, hi = interval([d])
