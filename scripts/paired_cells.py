@@ -6,6 +6,7 @@ For each seed, the agent ``<model>_seed<s>`` of ``<task>_seed<s>.json`` in both 
 have the same starts: the same episodes and evaluation seed): mean steps, success and the ratio to the
 optimum of each, and ``steps(new) - steps(base)`` with a 95 % bootstrap interval over the starts; then
 the same over all the seeds together (starts resampled within each seed). Prints a Markdown table.
+``--new-model``: another agent in the new folder (e.g. spectral against P-PSR on the same starts).
 ``--base-optimum``: the new cell's ratio over the base cell's optimum (the same starts: for a new cell
 whose optimum was searched on fewer of them).
 """
@@ -48,6 +49,7 @@ def main() -> int:
     parser.add_argument('--task', default='paper')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--model', default='ppsr_best', help='METHOD_PROTOCOL of the agent (default ppsr_best)')
+    parser.add_argument('--new-model', default=None, help="the new folder's agent (default: --model)")
     parser.add_argument('--base-optimum', action='store_true',
                         help="the new agent's ratio over the base cell's optimum (on the base's optimum starts)")
     args = parser.parse_args()
@@ -55,7 +57,8 @@ def main() -> int:
           'new - base (95 % interval) |\n| --- | --- | --- | --- | --- | --- | --- | --- |')
     diffs = []
     for s in args.seeds:
-        (cb, b), (cn, n) = agent(args.base, args.task, s, args.model), agent(args.new, args.task, s, args.model)
+        (cb, b) = agent(args.base, args.task, s, args.model)
+        (cn, n) = agent(args.new, args.task, s, args.new_model or args.model)
         starts = [(c['seed'], c['episodes'], c['max_steps']) for c in (cb, cn)]
         if starts[0] != starts[1]:
             print(f'paired_cells: seed {s}: the cells have other starts (seed, episodes, cap {starts[0]} against '
