@@ -33,6 +33,8 @@ from scipy.spatial import cKDTree
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from paired_cells import interval  # noqa: E402  (this folder: the bootstrap both scripts report)
+
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import PsrModel, load_model  # noqa: E402
 from ppsr_ros.protocols import BestSettings  # noqa: E402
@@ -334,9 +336,7 @@ def paired_all(runs: list[dict], proto: str, n_boot: int = 2000) -> tuple[float,
         rows = {x.get('model'): x for x in r['agents']}
         diffs.append(np.asarray(rows[f'ppsr_{proto}_seed{s}']['steps'], float)
                      - np.asarray(rows[f'spectral_{proto}_seed{s}']['steps'], float))
-    rng = np.random.default_rng(0)
-    boots = [np.mean([d[rng.integers(0, len(d), len(d))].mean() for d in diffs]) for _ in range(n_boot)]
-    return float(np.mean([d.mean() for d in diffs])), float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))
+    return interval(diffs, n_boot)
 
 
 if __name__ == '__main__':

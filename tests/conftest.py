@@ -214,10 +214,9 @@ def run_episodes(executor: object, processes: Processes, runtime_args: list[str]
     return proc
 
 
-@pytest.fixture(scope='session')
-def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small P-PSR model, learned from the paper-layout sample bag by the one training pipeline, its policy
-    planned by the best protocol on the non-recursive window state over simulated walks (a few seconds)."""
+def _small_room_model(path: Path, **learning: object) -> Path:
+    """The small P-PSR of the paper-layout sample bag, by the one training pipeline, planned by the best protocol
+    on the non-recursive window state over simulated walks (a few seconds)."""
     from ppsr_ros.protocols import BestSettings
     from ppsr_ros.traces import load_episodes, make_traces
     from ppsr_ros.training import train_model
@@ -226,20 +225,17 @@ def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
                         neighbours=(4,), gammas=(0.9,), explores=(0.0,))
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
-                        n_obs_centres=80, iters=60, protocol='best', best=best)
-    return model.save(tmp_path_factory.mktemp('model') / 'small_room.npz')
+                        n_obs_centres=80, iters=60, protocol='best', best=best, **learning)
+    return model.save(path)
+
+
+@pytest.fixture(scope='session')
+def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small P-PSR model (:func:`_small_room_model`)."""
+    return _small_room_model(tmp_path_factory.mktemp('model') / 'small_room.npz')
 
 
 @pytest.fixture(scope='session')
 def projected_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The small P-PSR model with its history observations projected on 20 principal axes, planned alike."""
-    from ppsr_ros.protocols import BestSettings
-    from ppsr_ros.traces import load_episodes, make_traces
-    from ppsr_ros.training import train_model
-
-    episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
-    best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
-                        neighbours=(4,), gammas=(0.9,), explores=(0.0,))
-    model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
-                        n_obs_centres=80, iters=60, history_components=20, protocol='best', best=best)
-    return model.save(tmp_path_factory.mktemp('model') / 'projected_room.npz')
+    """The small model with its history observations projected on 20 principal axes."""
+    return _small_room_model(tmp_path_factory.mktemp('model') / 'projected_room.npz', history_components=20)

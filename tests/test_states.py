@@ -25,9 +25,11 @@ def _track(tracker: StateTracker, traces, steps: int) -> np.ndarray:
     return tracker.states()
 
 
-@pytest.mark.parametrize('kind', STATE_KINDS)
-def test_one_live_row_equals_its_batch_row_bit_for_bit(small_room_model: Path, walks, kind: str) -> None:
-    model = load_model(small_room_model)
+@pytest.mark.parametrize(('which', 'kind'), [('small_room_model', k) for k in STATE_KINDS]
+                         + [('projected_room_model', 'window')])
+def test_one_live_row_equals_its_batch_row_bit_for_bit(request: pytest.FixtureRequest, walks, which: str,
+                                                      kind: str) -> None:
+    model = load_model(request.getfixturevalue(which))
     batch = _track(StateTracker.from_model(model, kind), walks, 5)
     for i in (0, 7, 11):
         one = type(walks)(*(getattr(walks, f)[i:i + 1] for f in ('actions', 'observations', 'states', 'collided',
@@ -39,15 +41,6 @@ def test_one_live_row_equals_its_batch_row_bit_for_bit(small_room_model: Path, w
 def window_model(request: pytest.FixtureRequest) -> Path:
     """The small room model, and one whose history observations are projected (``history_components``)."""
     return request.getfixturevalue('small_room_model' if request.param == 'raw' else 'projected_room_model')
-
-
-def test_one_projected_live_row_equals_its_batch_row_bit_for_bit(projected_room_model: Path, walks) -> None:
-    model = load_model(projected_room_model)
-    batch = _track(StateTracker.from_model(model, 'window'), walks, 5)
-    for i in (0, 7, 11):
-        one = type(walks)(*(getattr(walks, f)[i:i + 1] for f in ('actions', 'observations', 'states', 'collided',
-                                                                 'episode', 'start')))
-        np.testing.assert_array_equal(_track(StateTracker.from_model(model, 'window'), one, 5)[0], batch[i])
 
 
 def test_window_state_in_shares_equals_it_at_once(window_model: Path, walks, monkeypatch) -> None:
