@@ -98,7 +98,7 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings) -> bool:
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
     world, layout = TASKS[task]
-    episodes, _ = load_episodes([Path(bag)], world, min_steps=7)
+    episodes, loaded = load_episodes([Path(bag)], world, min_steps=7)
     traces = subsample(make_traces(episodes, 7), 5000, seed)
     models = []
     for method in args.methods:
@@ -109,7 +109,8 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             print(f'[{task} seed {seed}] reused the learned {method} model {kept}', flush=True)
         else:
             learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout,
-                                  history_components=args.history_components, protocol=None, sources=[{'bag': bag}])
+                                  history_components=args.history_components, protocol=None, sources=[{'bag': bag}],
+                                  training={'episodes': loaded.episodes, 'steps': loaded.steps})
             learned.save(kept, overwrite=True)
             print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
         for proto in args.protocols:

@@ -59,6 +59,17 @@ def test_trained_models_load_and_filter(models: dict[str, Path]) -> None:
     assert info.returncode == 0 and 'method:    ppsr, d = 4' in info.stdout and 'priors:' in info.stdout
 
 
+def test_info_on_a_model_of_the_library_pipeline(small_room_model: Path) -> None:
+    """A model from :func:`ppsr_ros.training.train_model` with no bag or episode count recorded (as a script may
+    write it): ``ppsr info`` still describes it, policy included, instead of failing on the missing fields."""
+    meta = load_model(small_room_model).meta
+    assert meta['sources'] == [] and 'episodes' not in meta['training']
+    info = _ppsr('info', str(small_room_model))
+    assert info.returncode == 0, info.stderr
+    assert 'traces from the episodes of bags it does not name' in info.stdout
+    assert 'policy:    best protocol, state window' in info.stdout and 'created:' in info.stdout
+
+
 def test_model_is_not_overwritten(models: dict[str, Path]) -> None:
     before = models['spectral'].read_bytes()
     done = _ppsr('train', str(ROOM), '--method', 'spectral', '--out', str(models['spectral']), *SMALL)

@@ -60,8 +60,10 @@ def _model_info(path: Path) -> int:
              if 'hist_projection' in a else ''))
     print('bandwidths: ' + ', '.join(f'{k} {v:.4g}' for k, v in m['bandwidths'].items()))
     t = m['training']
-    bags = ', '.join(src['bag'] for src in m['sources'])
-    print(f'data:      {t["traces"]} traces from {t["episodes"]} episodes of {bags}')
+    bags = ', '.join(src['bag'] for src in m['sources']) or 'bags it does not name'
+    # a model written by a script may not record the episodes it read (ppsr train does)
+    episodes = f'{t["episodes"]} episodes' if 'episodes' in t else 'the episodes'
+    print(f'data:      {t["traces"]} traces from {episodes} of {bags}')
     if 'losses_after' in t:
         losses = ', '.join(f'{k} {t["losses_before"][k]:.4g} -> {v:.4g}' for k, v in t['losses_after'].items())
         print(f'priors:    {losses}')
