@@ -84,10 +84,11 @@ def belief_quality(model: PsrModel, layout: str, seed: int) -> dict[str, dict[st
     return out
 
 
-def _same_plan(model: PsrModel, proto: str, best: BestSettings) -> bool:
-    """Whether a kept planned model was planned with this run's protocol and budget."""
+def _same_plan(model: PsrModel, proto: str, best: BestSettings, learned: PsrModel) -> bool:
+    """Whether a kept planned model was planned from ``learned`` with this run's protocol and budget."""
     p = model.meta.get('policy') or {}
-    if p.get('protocol') != proto:
+    if p.get('protocol') != proto or model.meta['settings'] != learned.meta['settings'] \
+            or not np.array_equal(model.arrays['operators'], learned.arrays['operators']):
         return False
     if proto == 'paper':
         return True
@@ -100,16 +101,20 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
     world, layout = TASKS[task]
     episodes, loaded = load_episodes([Path(bag)], world, min_steps=7)
     traces = subsample(make_traces(episodes, 7), 5000, seed)
+    components = (get_world(world).defaults.get('history_components', 0) if args.history_components is None
+                  else args.history_components)
     models = []
     for method in args.methods:
         t = time.monotonic()
         kept = out_dir / 'models' / f'{task}_{method}_learned_seed{seed}.npz'
-        if args.reuse_models and kept.exists():
+        # a kept model is reused only when it was learned with the projection asked for
+        if (args.reuse_models and kept.exists()
+                and load_model(kept).meta['settings'].get('history_components', 0) == components):
             learned = load_model(kept)
             print(f'[{task} seed {seed}] reused the learned {method} model {kept}', flush=True)
         else:
             learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout,
-                                  history_components=args.history_components, protocol=None, sources=[{'bag': bag}],
+                                  history_components=components, protocol=None, sources=[{'bag': bag}],
                                   training={'episodes': loaded.episodes, 'steps': loaded.steps})
             learned.save(kept, overwrite=True)
             print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
@@ -118,7 +123,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes)
             name = f'{method}_{proto}_seed{seed}'
             planned = out_dir / 'models' / f'{task}_{name}.npz'
-            if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best):
+            if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best, learned):
                 model = load_model(planned)
                 how = 'reused'
             else:
@@ -135,7 +140,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
                             report=lambda r: print(f'  {r["name"]:44s} mean {r["mean_steps"]:6.1f} success '
                                                    f'{r["success_rate"]:.1%} x opt {r["ratio_to_optimal"]:.2f}',
                                                    flush=True))
-    result.update(task=task, bag=bag, commit=_commit(), history_components=args.history_components)
+    result.update(task=task, bag=bag, commit=_commit(), history_components=components)
     result['belief_quality'] = {name: belief_quality(m, layout, seed) for name, m in models if '_best_' in name}
     result['policies'] = {name: {k: v for k, v in m.meta['policy'].items() if k != 'selection'}
                           for name, m in models}
