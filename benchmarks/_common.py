@@ -42,7 +42,8 @@ def write(name: str, rows: list[dict[str, Any]]) -> Path:
 def bench_model(path: Path, *, quick: bool) -> Path:
     """Train the benchmarks' P-PSR model (d = 5) on the paper-layout sample bag with the one training pipeline.
 
-    The best protocol with the window state, scaled rewards, k 10, gamma 0.9. Full: the paper's 2000 basis
+    The best protocol with the window state, scaled rewards, k 10, gamma 0.9; the history images projected on
+    the room's default 56 axes (``ppsr_ros.worlds``). Full: the paper's 2000 basis
     functions and 500 centres, 20,000 simulated walks (about 10^5 belief-point transitions); quick: 300 and
     100 and 2000 walks.
     """

@@ -24,7 +24,7 @@ __all__ = ['plan_model', 'subsample', 'train_model']
 
 def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: int, seed: int = 0,
                 layout: str | None = None, k: int = 3, n_basis: int | None = None,
-                n_obs_centres: int | None = None, history_components: int = 0, m: int = 20,
+                n_obs_centres: int | None = None, history_components: int | None = None, m: int = 20,
                 iters: int = 300, weights: Sequence[float] = (1.0, 1.0, 1.0), protocol: str | None = 'best',
                 plan_traces: int | None = None, plan_steps: int | None = None,
                 best: BestSettings | None = None, neighbours: int = 10, gamma: float = 0.95,
@@ -37,7 +37,8 @@ def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: i
     ``protocol``: ``'paper'`` or ``'best'`` (:mod:`ppsr_ros.protocols`), or None for no policy.
     ``plan_traces``/``plan_steps`` default to the protocol's (5000 x 3 paper; 60000 x 5 best);
     ``neighbours``/``gamma`` are the paper protocol's; ``best`` sets the best protocol's search.
-    ``history_components``: project the history observations first (:class:`ppsr_ros.features.KernelFeatures`).
+    ``history_components``: project the history observations first (:class:`ppsr_ros.features.KernelFeatures`);
+    None: the world's default (room 56, pen 0: none), 0: no projection.
 
     Raises:
         ValueError: on traces the estimator cannot learn from, or bad settings.
@@ -45,6 +46,8 @@ def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: i
     started = time.monotonic()
     w = get_world(world)
     sizes = {'n_basis': n_basis or w.defaults['n_basis'], 'n_obs_centres': n_obs_centres or w.defaults['n_obs_centres']}
+    if history_components is None:
+        history_components = int(w.defaults.get('history_components', 0))
     common = dict(dim=dim, k=k, random_state=seed, n_actions=w.n_actions, history_components=history_components,
                   **sizes)
     if method == 'spectral':

@@ -70,7 +70,7 @@ class World:
     optimal: Callable[..., tuple[NDArray[np.int64], NDArray[np.int64]]]  # (starts, *, layout, max_steps) ->
     #   (fewest steps, -1: none; a lower bound the search proved, equal where exact)
     layouts: tuple[str, ...] = ('paper',)
-    defaults: dict[str, Any] = field(default_factory=dict)  # model sizes: n_basis, n_obs_centres
+    defaults: dict[str, Any] = field(default_factory=dict)  # model sizes: n_basis, n_obs_centres, history_components
     obs_topic: str = ''                              # the observation topic, relative to the namespace
     obs_type: str = ''                               # its message type (pkg/msg/Name)
     obs_dim: int = 0                                 # values per observation
@@ -255,8 +255,14 @@ def _pen_colour(traces: Any, step: int) -> dict[str, Any]:
     return {'c': np.rad2deg(traces.states[:, step, 0]), 'cmap': 'viridis'}
 
 
+# the room's history map projects each image on its 56 leading principal axes: the fewest that keep 99 % of the
+# variance of the recorded images (both layouts' 1000-episode bags; 37 keep 98 %, 126 keep 99.9 %). Chosen by that
+# rule before any closed loop ran; the closed loop then found no loss against all 300 values on either layout and
+# 2.2 x faster evaluation (results/evaluation/NOTES.md). The pen's 12 values are left as they are.
+_ROOM_HISTORY_COMPONENTS = 56
 register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal,
-               layouts=tuple(room_world.LAYOUTS), defaults={'n_basis': 2000, 'n_obs_centres': 500},
+               layouts=tuple(room_world.LAYOUTS),
+               defaults={'n_basis': 2000, 'n_obs_centres': 500, 'history_components': _ROOM_HISTORY_COMPONENTS},
                obs_topic='camera/image_raw', obs_type='sensor_msgs/msg/Image',
                obs_dim=3 * room_world.IMAGE_SIZE ** 2, decode=_decode_image, node_module='sim_nodes.room_node',
                labels=_room_labels, goal_in_view=_room_goal_in_view, max_steps=100, colour=_room_colour,

@@ -9,7 +9,7 @@ script answers the other half of the trade: how well a P-PSR with fewer centres 
 the reported cell of ``scripts/reproduce_paper.py`` (paper layout) with only ``n_basis`` changed:
 the same 5000 training traces of the same bag, the same ``best`` planning with every setting chosen
 on selection starts, the same 10,000 reported starts (seed 100 + seed). It is compared, paired over
-those starts, with that cell's own P-PSR ``best`` row read from ``results/evaluation/paper_seed<S>.json``
+those starts, with that cell's own P-PSR ``best`` row read from ``results/evaluation/unprojected/paper_seed<S>.json``
 (the optimum's starts and steps too, for the ratio). One JSON per seed under
 ``results/evaluation/budget/`` (a seed whose file exists is skipped; the models go to its
 ``models/``, ignored by git). Time the models' live step with ``benchmarks/filter_step.py --model``.
@@ -36,7 +36,8 @@ from ppsr_ros.protocols import BestSettings  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
 from ppsr_ros.training import plan_model, subsample, train_model  # noqa: E402
 
-REPORTED = ROOT / 'results' / 'evaluation'
+REPORTED = ROOT / 'results' / 'evaluation' / 'unprojected'  # the 2000 x 900 map this study shrinks
+OUT = ROOT / 'results' / 'evaluation' / 'budget'
 
 
 def run_seed(bag: str, seed: int, basis: int, out_dir: Path) -> dict:
@@ -47,7 +48,7 @@ def run_seed(bag: str, seed: int, basis: int, out_dir: Path) -> dict:
     traces = subsample(make_traces(episodes, 7), 5000, seed)
     started = time.monotonic()
     learned = train_model(traces, world='room', method='ppsr', dim=5, seed=seed, layout='paper', protocol=None,
-                          sources=[{'bag': bag}], n_basis=basis)
+                          sources=[{'bag': bag}], n_basis=basis, history_components=0)  # the raw map, shrunk
     model = plan_model(learned, traces, protocol='best', seed=seed, best=BestSettings())
     model.save(out_dir / 'models' / f'paper_ppsr_best_basis{basis}_seed{seed}.npz', overwrite=True)
     planned = time.monotonic() - started
@@ -75,7 +76,7 @@ def main() -> None:
     parser.add_argument('--bag', required=True, help='the paper-layout bag of the reported results')
     parser.add_argument('--basis', type=int, default=500, help='history (and test) centres (default 500)')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
-    parser.add_argument('--out', default=str(REPORTED / 'budget'))
+    parser.add_argument('--out', default=str(OUT))
     args = parser.parse_args()
     out_dir = Path(args.out)
     (out_dir / 'models').mkdir(parents=True, exist_ok=True)

@@ -165,9 +165,9 @@ def main() -> None:
                              'budget) instead of making them again')
     parser.add_argument('--protocols', nargs='+', default=['paper', 'best'], choices=['paper', 'best'])
     parser.add_argument('--methods', nargs='+', default=['spectral', 'ppsr'], choices=['spectral', 'ppsr'])
-    parser.add_argument('--history-components', type=int, default=0, metavar='R',
+    parser.add_argument('--history-components', type=int, default=None, metavar='R',
                         help='project each history observation on R principal axes (ppsr train '
-                             '--history-components; default 0: none)')
+                             '--history-components; default: the world\'s, room 56 / pen 0; 0: none)')
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     parser.add_argument('--scheduler', default=None, help='run the cells as Dask tasks: a scheduler address or '
                         'local:N (the cells are independent; each writes its own file)')

@@ -231,8 +231,9 @@ def _small_room_model(path: Path, **learning: object) -> Path:
 
 @pytest.fixture(scope='session')
 def small_room_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small P-PSR model (:func:`_small_room_model`)."""
-    return _small_room_model(tmp_path_factory.mktemp('model') / 'small_room.npz')
+    """A small P-PSR model (:func:`_small_room_model`) on all 300 values of each image (no projection: the
+    room's default projects them, ``projected_room_model``)."""
+    return _small_room_model(tmp_path_factory.mktemp('model') / 'small_room.npz', history_components=0)
 
 
 @pytest.fixture(scope='session')

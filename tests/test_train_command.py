@@ -45,6 +45,10 @@ def test_trained_models_load_and_filter(models: dict[str, Path]) -> None:
         assert model.meta['training']['traces'] == 1500 and model.meta['layout'] == 'paper'
         assert model.meta['sources'][0]['bag'] == str(ROOM)
         assert model.arrays['operators'].shape == (6, 60, 4, 4)
+        # the room's default history map: each image on its 56 leading principal axes (ppsr_ros.worlds)
+        assert model.meta['settings']['history_components'] == 56
+        assert model.arrays['hist_projection'].shape == (300, 56)
+        assert model.arrays['hist_centres'].shape == (300, 3 * 56)
         f = model.make_filter()
         beliefs = f.filter(episodes[0].actions, episodes[0].observations[1:])
         assert np.isfinite(beliefs).all() and f.resets == 0
@@ -142,6 +146,8 @@ def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
     model = load_model(tmp_path / 'pen.npz')
     assert model.meta['world'] == 'pen' and model.meta['obs_dim'] == 12
     assert model.arrays['obs_centres'].shape == (12, 12) and model.arrays['J'].shape[1] <= 342
+    # the pen's 12 values are not projected by default
+    assert model.meta['settings']['history_components'] == 0 and 'hist_projection' not in model.arrays
     # the pen task closes the loop too: the learned agent turns the pen forward more often than chance
     done = _ppsr('evaluate', str(tmp_path / 'pen.npz'), '--episodes', '300', '--max-steps', '30',
                  '--json', str(tmp_path / 'pen.json'))

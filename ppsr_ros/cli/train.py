@@ -35,9 +35,10 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                             '(default 0: all)')
     train.add_argument('--basis', type=COUNT0, default=0, help='basis functions (default: paper, 2000 room / 342 pen)')
     train.add_argument('--obs-centres', type=COUNT0, default=0, help='observation centres (default 500 room / 12 pen)')
-    train.add_argument('--history-components', type=COUNT0, default=0, metavar='R',
+    train.add_argument('--history-components', type=COUNT0, default=None, metavar='R',
                        help='project each history observation on its R leading principal axes before the history '
-                            'kernels (a cheaper window state; default 0: no projection)')
+                            'kernels (a cheaper window state; default: the world\'s, room 56 / pen 0; 0: no '
+                            'projection)')
     train.add_argument('--m', type=COUNT, default=20, help='P-PSR: singular vectors parameterising J (default 20)')
     train.add_argument('--iters', type=COUNT0, default=300, help='P-PSR: L-BFGS iterations (default 300)')
     train.add_argument('--weights', type=_number(0.0), nargs=3, default=[1.0, 1.0, 1.0],
