@@ -108,9 +108,8 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
         t = time.monotonic()
         kept = out_dir / 'models' / f'{task}_{method}_learned_seed{seed}.npz'
         # a kept model is reused only when it was learned with the projection asked for
-        if (args.reuse_models and kept.exists()
-                and load_model(kept).meta['settings'].get('history_components', 0) == components):
-            learned = load_model(kept)
+        learned = load_model(kept) if args.reuse_models and kept.exists() else None
+        if learned is not None and learned.meta['settings'].get('history_components', 0) == components:
             print(f'[{task} seed {seed}] reused the learned {method} model {kept}', flush=True)
         else:
             learned = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=layout,
