@@ -151,12 +151,12 @@ def _live(model: Path, starts: np.ndarray, max_steps: int, log_dir: Path) -> lis
 
 def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any], live: dict[str, list],
             timings: dict[str, float], figures: list[Path]) -> Path:
-    from ppsr_ros.worlds import get_world
+    from ppsr_ros.training import history_components_for
 
     lines = [f'# ppsr_ros demo report (preset `{preset}`)', '',
              f'Recorded {cfg["episodes"]} room episodes x {cfg["steps"]} random actions with the real nodes, trained a '
              f'spectral TPSR and a P-PSR (d = 5, {cfg["basis"]} basis functions, {cfg["centres"]} observation '
-             f'centres, each history image on its {get_world("room").defaults["history_components"]} leading '
+             f'centres, each history image on its {history_components_for("room")} leading '
              f'principal axes, at most {cfg["traces"]} traces of 7 steps), planned each under the paper protocol and '
              f'ours (`best`: {cfg["plan_traces"]} simulated walks for the belief points, settings chosen on '
              f'{cfg["select_episodes"]} selection starts) and evaluated on {result["episodes"]} random starts (cap '

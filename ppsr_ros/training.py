@@ -19,7 +19,13 @@ from ppsr_ros.protocols import BestSettings, plan_best, plan_paper
 from ppsr_ros.traces import Traces, subsample
 from ppsr_ros.worlds import get_world
 
-__all__ = ['plan_model', 'subsample', 'train_model']
+__all__ = ['history_components_for', 'plan_model', 'subsample', 'train_model']
+
+
+def history_components_for(world: str, requested: int | None = None) -> int:
+    """The history projection a model of ``world`` is learned with: ``requested``, or the world's default when None
+    (room 56, pen 0: none; :mod:`ppsr_ros.worlds`)."""
+    return int(get_world(world).defaults.get('history_components', 0) if requested is None else requested)
 
 
 def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: int, seed: int = 0,
@@ -46,10 +52,8 @@ def train_model(traces: Traces | TraceSource, *, world: str, method: str, dim: i
     started = time.monotonic()
     w = get_world(world)
     sizes = {'n_basis': n_basis or w.defaults['n_basis'], 'n_obs_centres': n_obs_centres or w.defaults['n_obs_centres']}
-    if history_components is None:
-        history_components = int(w.defaults.get('history_components', 0))
-    common = dict(dim=dim, k=k, random_state=seed, n_actions=w.n_actions, history_components=history_components,
-                  **sizes)
+    common = dict(dim=dim, k=k, random_state=seed, n_actions=w.n_actions,
+                  history_components=history_components_for(world, history_components), **sizes)
     if method == 'spectral':
         est: SpectralPSR = SpectralPSR(**common)
     elif method == 'ppsr':

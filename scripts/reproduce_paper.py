@@ -40,7 +40,7 @@ from ppsr_ros.model import PsrModel, load_model  # noqa: E402
 from ppsr_ros.protocols import BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
-from ppsr_ros.training import plan_model, subsample, train_model  # noqa: E402
+from ppsr_ros.training import history_components_for, plan_model, subsample, train_model  # noqa: E402
 from ppsr_ros.worlds import get_world  # noqa: E402
 
 OUT = ROOT / 'results' / 'evaluation'
@@ -101,8 +101,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
     world, layout = TASKS[task]
     episodes, loaded = load_episodes([Path(bag)], world, min_steps=7)
     traces = subsample(make_traces(episodes, 7), 5000, seed)
-    components = (get_world(world).defaults.get('history_components', 0) if args.history_components is None
-                  else args.history_components)
+    components = history_components_for(world, args.history_components)
     models = []
     for method in args.methods:
         t = time.monotonic()
