@@ -11,13 +11,13 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
 __all__ = ['AUTOSTART', 'autostart', 'declare', 'import_type', 'lifecycle_label', 'pose_message', 'run_node',
-           'stamp_ns',
-           'time_from_ns']
+           'stamp_ns', 'time_from_ns', 'try_shutdown']
 
 N = TypeVar('N', bound=Node)
 
@@ -147,6 +147,21 @@ def time_from_ns(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
+def try_shutdown() -> None:
+    """``rclpy.try_shutdown()``, which may lose a race with the SIGINT/SIGTERM handler's thread.
+
+    That thread shuts the default context down by itself; when it does so between ``try_shutdown``'s
+    check and its own ``rcl_shutdown``, rclpy raises ``RCLError: rcl_shutdown already called on the given
+    context`` (ros2/rclpy#1352, fixed upstream by ros2/rclpy#1353) and a clean Ctrl-C exited 1. A context
+    that is shut down is what was asked for: only an error that leaves it running is raised.
+    """
+    try:
+        rclpy.try_shutdown()
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+
+
 def run_node(factory: Callable[[], N], args: list[str] | None = None,
              finished: Callable[[N], bool] | None = None,
              on_exit: Callable[[N], int] | None = None, *, events: bool = False) -> int:
@@ -190,5 +205,5 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
             if on_exit is not None:
                 code = on_exit(node) or code
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return code
