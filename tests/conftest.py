@@ -214,6 +214,11 @@ def run_episodes(executor: object, processes: Processes, runtime_args: list[str]
     return proc
 
 
+#: the small test models' best-protocol planning (:func:`_small_room_model`)
+SMALL_BEST = dict(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
+                  neighbours=(4,), gammas=(0.9,), explores=(0.0,))
+
+
 def _small_room_model(path: Path, **learning: object) -> Path:
     """The small P-PSR of the paper-layout sample bag, by the one training pipeline, planned by the best protocol
     on the non-recursive window state over simulated walks (a few seconds)."""
@@ -222,8 +227,7 @@ def _small_room_model(path: Path, **learning: object) -> Path:
     from ppsr_ros.training import train_model
 
     episodes, _ = load_episodes([REPO / 'bags' / 'room_paper'], 'room')
-    best = BestSettings(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
-                        neighbours=(4,), gammas=(0.9,), explores=(0.0,))
+    best = BestSettings(**SMALL_BEST)
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=4, layout='paper', n_basis=400,
                         n_obs_centres=80, iters=60, protocol='best', best=best, **learning)
     return model.save(path)

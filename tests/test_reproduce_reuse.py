@@ -6,17 +6,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from conftest import REPO
+from conftest import REPO, SMALL_BEST
 
 from ppsr_ros.model import load_model
 from ppsr_ros.protocols import BestSettings
 
 sys.path.insert(0, str(REPO / 'scripts'))
 import reproduce_paper  # noqa: E402
-
-# the small test models' planning (tests/conftest.py, _small_room_model)
-SMALL_BEST = dict(traces=3000, steps=4, select_episodes=20, states=('window',), rewards=('scaled',),
-                  neighbours=(4,), gammas=(0.9,), explores=(0.0,))
 
 
 def test_a_kept_plan_is_reused_only_from_its_own_learned_model(small_room_model: Path,
