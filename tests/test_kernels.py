@@ -84,11 +84,18 @@ def test_one_beliefs_q_values_equal_its_batch_row_bit_for_bit() -> None:
     kk = np.array([k if (actions == a).any() else 0.0 for a in range(n_actions)])
     queried = np.arange(n_actions)
     beliefs = rng.normal(size=(40, 3))
+    beliefs[5] = beliefs[30]  # the same belief twice, and two far outside the points
+    beliefs[7], beliefs[8] = 1e6, [-1e7, 0.0, 3.0]
     q_all, best_all = _kernels.q_values(index, counts, kk, queried, k, values, beliefs, np.ones(3), 1e9)
-    for i in (0, 17, 39):
+    q_few, best_few = _kernels.q_values(index, counts, kk, queried, k, values, beliefs[::-4], np.ones(3), 1e9)
+    np.testing.assert_array_equal(q_few, q_all[::-4])  # a small batch (one thread) alike
+    np.testing.assert_array_equal(best_few, best_all[::-4])
+    for i in range(len(beliefs)):  # every row: a batch's rows are searched in another order than they come
         q_one, best_one = _kernels.q_values(index, counts, kk, queried, k, values, beliefs[i:i + 1], np.ones(3), 1e9)
         np.testing.assert_array_equal(q_one[0], q_all[i])
         assert best_one[0] == best_all[i] == int(np.argmax(q_all[i]))
+    for i in (0, 17, 39):
+        q_one = q_all[i:i + 1]
         for a in (0, 1, 3):
             want = values[_reference_neighbours(points, actions, beliefs[i], a, k)].mean()
             assert q_one[0, a] == pytest.approx(want, rel=1e-12)
