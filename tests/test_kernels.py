@@ -84,8 +84,9 @@ def test_one_beliefs_q_values_equal_its_batch_row_bit_for_bit() -> None:
     kk = np.array([k if (actions == a).any() else 0.0 for a in range(n_actions)])
     queried = np.arange(n_actions)
     beliefs = rng.normal(size=(40, 3))
-    beliefs[5] = beliefs[30]  # the same belief twice, and two far outside the points
+    beliefs[5] = beliefs[30]  # the same belief twice, and far outside the points (clipped where infinite)
     beliefs[7], beliefs[8] = 1e6, [-1e7, 0.0, 3.0]
+    beliefs[9], beliefs[10] = np.inf, [-np.inf, 1e308, 0.5]
     q_all, best_all = _kernels.q_values(index, counts, kk, queried, k, values, beliefs, np.ones(3), 1e9)
     q_few, best_few = _kernels.q_values(index, counts, kk, queried, k, values, beliefs[::-4], np.ones(3), 1e9)
     np.testing.assert_array_equal(q_few, q_all[::-4])  # a small batch (one thread) alike
