@@ -1,0 +1,136 @@
+"""How much a `best` cell depends on the noise of its ε choice: ε chosen again on more selection starts (no rclpy).
+
+    python scripts/explore_selection.py CELLS MODELS [--tasks paper swapped] [--seeds 0 1 2]
+        [--methods ppsr spectral] [--select-episodes 2000] [--out FILE.json]
+
+The `best` protocol chooses its exploration probability ε last, on the same 500 selection starts
+(seed 1000 + training seed) as the rest, and ε needs no new plan (it only changes how the policy
+acts). This script takes each `best` model of a folder of cells (``CELLS/<task>_seed<s>.json``, as
+``scripts/reproduce_paper.py`` writes them; the models in ``MODELS/<task>_<method>_best_seed<s>.npz``),
+searches the same ε grid again (the cell's own, grown past its last value as the protocol grows it)
+on ``--select-episodes`` starts of the same selection seed, never on a reported start, and where the
+choice changes, evaluates the new ε on the cell's reported starts: its mean steps, success and ratio
+to the optimum beside the cell's, and the paired difference over the same starts with a 95 %
+bootstrap interval (then pooled over the seeds, starts resampled within each seed). The cells
+themselves are not changed. Prints one line per model and a Markdown table; ``--out`` writes the
+records as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from exploration_effect import paired  # noqa: E402
+from paired_cells import interval  # noqa: E402
+
+from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
+from ppsr_ros.model import load_model  # noqa: E402
+from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
+
+
+def _cell(cells: Path, task: str, seed: int) -> dict:
+    path = cells / f'{task}_seed{seed}.json'
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f'explore_selection: {path}: cannot read: {exc}') from None
+
+
+def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int) -> dict:
+    """One model's ε chosen again, and (when it changes) the new ε on the cell's reported starts."""
+    name = f'{method}_best_seed{seed}'
+    rows = {a.get('model'): a for a in cell['agents']}
+    if name not in rows or 'steps' not in rows[name]:
+        raise SystemExit(f'explore_selection: the {cell["task"]} cell of seed {seed} has no agent {name} '
+                         'with its steps')
+    row, optimum = rows[name], next(a for a in cell['agents'] if a['method'] == 'optimal')
+    try:
+        model = load_model(model_path)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f'explore_selection: {model_path}: {exc}') from None
+    policy = model.policy()
+    if policy.explore != row['explore'] or policy.neighbours != row['neighbours']:
+        raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε {policy.explore}, k '
+                         f'{policy.neighbours} against ε {row["explore"]}, k {row["neighbours"]})')
+    grid = cell['selection'][name]['settings']
+    cfg = BestSettings(explores=tuple(grid['explores']), grow=grid['grow'], max_explore=grid['max_explore'])
+    place = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'])
+
+    def run(c: dict) -> float:
+        stats, _ = evaluate_agent('belief', policy=policy.with_explore(c['explore']), tracker=model.make_tracker(),
+                                  episodes=select_episodes, seed=SELECT_SEED + seed, **place)
+        return float(stats.steps.mean())
+
+    chosen, tried = _grid({}, {'explore': list(cfg.explores)}, run, cfg, lambda _: None)
+    out = {'task': cell['task'], 'seed': seed, 'model': name, 'model_id': model.meta.get('model_id'),
+           'selection': {'seed': SELECT_SEED + seed, 'episodes': select_episodes,
+                         'tried': [{'explore': t['explore'], 'mean_steps': t['mean_steps']} for t in tried]},
+           'explore_before': row['explore'], 'explore_after': chosen['explore']}
+    before = np.asarray(row['steps'])
+    opt = np.asarray(optimum['steps'], float)
+    out['reported_before'] = {'mean_steps': row['mean_steps'], 'success_rate': row['success_rate'],
+                              'ratio_to_optimal': row['ratio_to_optimal']}
+    if chosen['explore'] == row['explore']:
+        out['reported_after'], after = out['reported_before'], before
+    else:
+        stats, _ = evaluate_agent('belief', policy=policy.with_explore(chosen['explore']),
+                                  tracker=model.make_tracker(), episodes=cell['episodes'], seed=cell['seed'], **place)
+        after = stats.steps
+        out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
+                                 'ratio_to_optimal': float(after[:len(opt)].mean() / opt.mean())}
+    out['paired_after_minus_before'] = paired(before, after)
+    out['steps_after'] = np.asarray(after).tolist()
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('cells', type=Path)
+    parser.add_argument('models', type=Path)
+    parser.add_argument('--tasks', nargs='+', default=['paper', 'swapped'])
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    parser.add_argument('--methods', nargs='+', default=['ppsr', 'spectral'])
+    parser.add_argument('--select-episodes', type=int, default=2000)
+    parser.add_argument('--out', type=Path, default=None)
+    args = parser.parse_args()
+    if args.select_episodes < 1:
+        parser.error('--select-episodes must be at least 1')
+    records, table = [], []
+    for task in args.tasks:
+        for method in args.methods:
+            diffs = []
+            for seed in args.seeds:
+                cell = _cell(args.cells, task, seed)
+                rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
+                               args.select_episodes)
+                before = np.asarray(next(a for a in cell['agents'] if a.get('model') == rec['model'])['steps'])
+                diffs.append(np.asarray(rec['steps_after']) - before)
+                records.append({k: v for k, v in rec.items() if k != 'steps_after'})
+                b, a = rec['reported_before'], rec['reported_after']
+                lo_hi = rec['paired_after_minus_before']
+                table.append(f'| {task} | {method} | {seed} | {rec["explore_before"]} → {rec["explore_after"]} | '
+                             f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
+                             f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '
+                             f'{lo_hi[0]:+.2f} ({lo_hi[1]:+.2f} .. {lo_hi[2]:+.2f}) |')
+                print(json.dumps(records[-1]), flush=True)
+            m, lo, hi = interval(diffs)
+            table.append(f'| {task} | {method} | all | | | | {m:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
+    print('| task | method | seed | ε (500 → more starts) | before: steps / success / x opt | after | '
+          'after − before (95 %) |\n| --- | --- | --- | --- | --- | --- | --- |')
+    print('\n'.join(table))
+    if args.out is not None:
+        args.out.write_text(json.dumps(records, indent=1) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

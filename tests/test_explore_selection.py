@@ -1,0 +1,60 @@
+"""``scripts/explore_selection.py``: ε chosen again on selection starts only, the new ε measured on the cell's
+reported starts and paired with the cell's own steps, and a model that is not the cell's refused (no rclpy)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from ppsr_ros.evaluation import evaluate_agent
+from ppsr_ros.model import load_model
+
+sys.path.insert(0, str(REPO / 'scripts'))
+import explore_selection  # noqa: E402
+
+PLACE = dict(world='room', layout='paper', max_steps=100)
+
+
+def _cell(steps: np.ndarray, explore: float, neighbours: int) -> dict:
+    """A cell as reproduce_paper writes it, reduced to what the script reads (30 reported starts of seed 100)."""
+    return {'task': 'paper', 'episodes': len(steps), 'seed': 100, **PLACE,
+            'agents': [{'method': 'optimal', 'steps': [20] * 10},
+                       {'method': 'ppsr', 'model': 'ppsr_best_seed0', 'steps': steps.tolist(), 'explore': explore,
+                        'neighbours': neighbours, 'mean_steps': float(steps.mean()), 'success_rate': 0.5,
+                        'ratio_to_optimal': float(steps[:10].mean() / 20)}],
+            'selection': {'ppsr_best_seed0': {'settings': {'explores': [0.0, 0.3], 'grow': False,
+                                                           'max_explore': 0.5}}}}
+
+
+def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones(small_room_model: Path) -> None:
+    model = load_model(small_room_model)
+    policy = model.policy()
+
+    def steps(explore: float, episodes: int, seed: int) -> np.ndarray:
+        stats, _ = evaluate_agent('belief', policy=policy.with_explore(explore), tracker=model.make_tracker(),
+                                  episodes=episodes, seed=seed, **PLACE)
+        return stats.steps
+
+    reported = steps(policy.explore, 30, 100)
+    rec = explore_selection.reselect(_cell(reported, policy.explore, policy.neighbours), small_room_model, 'ppsr',
+                                     0, select_episodes=40)
+    tried = {t['explore']: t['mean_steps'] for t in rec['selection']['tried']}
+    assert sorted(tried) == [0.0, 0.3]
+    for eps, mean in tried.items():  # the selection seed's starts (1000 + seed), not the reported ones
+        assert mean == pytest.approx(steps(eps, 40, 1000).mean())
+    chosen = min(tried, key=lambda e: (tried[e], e))
+    assert rec['explore_after'] == chosen
+    after = steps(chosen, 30, 100)
+    assert rec['reported_after']['mean_steps'] == pytest.approx(after.mean())
+    assert rec['paired_after_minus_before'][0] == pytest.approx((after - reported).mean())
+
+
+def test_a_model_that_is_not_the_cells_is_refused(small_room_model: Path) -> None:
+    policy = load_model(small_room_model).policy()
+    cell = _cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours)
+    with pytest.raises(SystemExit, match='is not the cell'):
+        explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
