@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from exploration_effect import paired  # noqa: E402
 from paired_cells import interval  # noqa: E402
 
+from ppsr_ros.errors import ModelError  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
@@ -55,8 +56,8 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     row, optimum = rows[name], next(a for a in cell['agents'] if a['method'] == 'optimal')
     try:
         model = load_model(model_path)
-    except (OSError, ValueError) as exc:
-        raise SystemExit(f'explore_selection: {model_path}: {exc}') from None
+    except (OSError, ValueError, ModelError) as exc:
+        raise SystemExit(f'explore_selection: {exc}') from None
     policy = model.policy()
     if policy.explore != row['explore'] or policy.neighbours != row['neighbours']:
         raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε {policy.explore}, k '

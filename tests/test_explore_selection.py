@@ -53,8 +53,10 @@ def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones
     assert rec['paired_after_minus_before'][0] == pytest.approx((after - reported).mean())
 
 
-def test_a_model_that_is_not_the_cells_is_refused(small_room_model: Path) -> None:
+def test_a_model_that_is_not_the_cells_or_missing_is_refused(small_room_model: Path) -> None:
     policy = load_model(small_room_model).policy()
     cell = _cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours)
     with pytest.raises(SystemExit, match='is not the cell'):
         explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
+    with pytest.raises(SystemExit, match='no such model file'):
+        explore_selection.reselect(cell, small_room_model.with_name('missing.npz'), 'ppsr', 0, select_episodes=10)
