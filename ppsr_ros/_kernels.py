@@ -598,7 +598,7 @@ def _q_one_parallel(index, counts, kk, queried, k, values, beliefs, scale, limit
 def _q_rows(index, counts, kk, queried, k, values, beliefs, order, scale, limit, q, best, lo, hi):  # noqa: ANN001, ANN202
     """Rows ``order[lo..hi-1]``: Q values and the first action of largest Q (``np.argmax``'s choice).
 
-    Action after action over the rows (one action's tree is a fifth of the index), the rows in
+    Action after action over the rows (one action's tree in the caches at a time), the rows in
     ``order`` (:func:`_z_order`: nearby beliefs one after the other); both only for the caches, each
     row's Q being its own searches.
     """
