@@ -26,6 +26,7 @@ ROOT = HERE.parent
 SCRIPTS: dict[str, tuple[list[str], list[str]]] = {
     # name: (full arguments, quick arguments)
     'filter_step': ([], ['--quick']),
+    'live_options': ([], ['--quick']),
     'runtime_latency': ([], ['--quick']),
     'train_time': ([], ['--traces', '300', '--basis', '100', '--centres', '30', '--iters', '10', '--repeats', '1']),
     'recorder_throughput': ([], ['--rates', '500', '--seconds', '0.5']),
@@ -34,7 +35,8 @@ SCRIPTS: dict[str, tuple[list[str], list[str]]] = {
     # full: the two sample bags; the fleet figures in the README come from --bags of 40 recorded bags
     'fleet_training': ([], ['--quick']),
 }
-TAKES_MODEL = ('filter_step', 'runtime_latency', 'evaluation_time')  # without --model: the benchmarks' own
+# without --model: the benchmarks' own
+TAKES_MODEL = ('filter_step', 'live_options', 'runtime_latency', 'evaluation_time')
 
 
 def main() -> int:
