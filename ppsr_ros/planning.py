@@ -175,16 +175,21 @@ class Policy:
         (one row, the run's episode count) and the evaluation (its episode ids) draw alike.
         """
         q, best = self._q(beliefs, 'allowed')
-        if self.explore > 0.0 and episodes is not None:
-            ids = np.asarray(episodes, np.int64).reshape(-1)
+        ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
+        if len(q) == 1 and (ids is None or len(ids) == 1):
+            # the live step: the same draws and choice in Python scalars (numpy's per-call cost was a third
+            # of the look-up around the search: benchmarks/live_options.py)
+            j = int(best[0])
+            if self.explore > 0.0 and ids is not None:
+                coin_key, pick_key = _explore_keys(int(seed))
+                if counter_word(coin_key, ids[0], step) * 2.0**-53 < self.explore:
+                    j = int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))
+            return np.array([self.allowed[j]], np.int64), np.array([q[0, j]])
+        if self.explore > 0.0 and ids is not None:
             steps = np.full(len(ids), int(step), np.int64)
             coin_key, pick_key = _explore_keys(int(seed))
-            if len(ids) == 1:  # the live step: the same draws in Python integers
-                coin = np.array([counter_word(coin_key, ids[0], step) * 2.0**-53])
-                pick = np.array([int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))])
-            else:
-                coin = counter_uniform(coin_key, ids, steps)
-                pick = counter_integers(pick_key, ids, steps, len(self.allowed))
+            coin = counter_uniform(coin_key, ids, steps)
+            pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
         return self.allowed[best], q[np.arange(len(q)), best]
 

@@ -105,8 +105,9 @@ def test_exploration_is_a_function_of_seed_episode_and_step_alone() -> None:
     # every action is picked about equally often when a step explores
     counts = np.bincount(acts[changed], minlength=6)[policy.allowed]
     assert counts.min() > 0.5 * counts.mean()
-    single = [policy.act(x[i:i + 1], seed=3, episodes=ids[i:i + 1], step=5)[0][0] for i in range(0, 4000, 37)]
-    assert single == acts[::37].tolist()
+    single = [policy.act(x[i:i + 1], seed=3, episodes=ids[i:i + 1], step=5) for i in range(0, 4000, 37)]
+    assert [a[0] for a, _ in single] == acts[::37].tolist()  # the live step's own path: the same action and value
+    assert [v[0] for _, v in single] == values[::37].tolist()
     for other in (dict(seed=4, episodes=ids, step=5), dict(seed=3, episodes=ids + 1, step=5),
                   dict(seed=3, episodes=ids, step=6)):
         assert not np.array_equal(policy.act(x, **other)[0], acts)
