@@ -57,70 +57,16 @@ def _row_dots(x, ct, out, resume):  # noqa: ANN001, ANN202
                 out[j] += xp * ct[p, j]
 
 
-@nb.njit(**_JIT)
-def _gap(lo, hi, node, q):  # noqa: ANN001, ANN202
-    g = q[0] * 0
-    for c in range(q.shape[0]):
-        x = q[0] * 0
-        if q[c] < lo[node, c]:
-            x = lo[node, c] - q[c]
-        elif q[c] > hi[node, c]:
-            x = q[c] - hi[node, c]
-        g += x * x
-    return g
-
-
-@nb.njit(**_JIT)
-def _kth(pts, left, right, first, last, lo, hi, root, q, k, dist, stack, gaps, buf):  # noqa: ANN001, ANN202
-    """The k-th nearest squared distance by the live search's tree walk (no tie-break: timing only)."""
-    for t in range(k):
-        dist[t] = np.inf
-    worst = np.inf
-    stack[0], gaps[0], top = root, _gap(lo, hi, root, q), 1
-    while top > 0:
-        top -= 1
-        node = stack[top]
-        if gaps[top] > worst:
-            continue
-        if left[node] >= 0:
-            a, b = left[node], right[node]
-            ga, gb = _gap(lo, hi, a, q), _gap(lo, hi, b, q)
-            if ga > gb:
-                a, b, ga, gb = b, a, gb, ga
-            if gb <= worst:
-                stack[top], gaps[top], top = b, gb, top + 1
-            if ga <= worst:
-                stack[top], gaps[top], top = a, ga, top + 1
-            continue
-        start, m = first[node], last[node] - first[node]
-        for i in range(m):
-            diff = pts[0, start + i] - q[0]
-            buf[i] = diff * diff
-        for c in range(1, pts.shape[0]):
-            for i in range(m):
-                diff = pts[c, start + i] - q[c]
-                buf[i] += diff * diff
-        for i in range(m):
-            s = buf[i]
-            if s < worst:
-                t = k - 1
-                while t > 0 and dist[t - 1] > s:
-                    dist[t] = dist[t - 1]
-                    t -= 1
-                dist[t] = s
-                worst = dist[k - 1]
-    return worst
-
-
 @nb.njit(parallel=True, **_JIT)
-def _searches(pts, left, right, first, last, lo, hi, roots, queried, q, k, out):  # noqa: ANN001, ANN202
+def _searches(pts, order, left, right, first, last, lo, hi, roots, queried, q, k, out):  # noqa: ANN001, ANN202
+    """The package's exact search (:func:`ppsr_ros._kernels._nearest`) of each queried action, compiled for the
+    arrays' dtype; ``out``: each action's k-th distance."""
     for j in nb.prange(queried.shape[0]):
-        if roots[queried[j]] < 0:
-            out[j] = np.inf
-            continue
-        out[j] = _kth(pts, left, right, first, last, lo, hi, roots[queried[j]], q, k, np.empty(k, pts.dtype),
-                      np.empty(_kernels._STACK, np.intp), np.empty(_kernels._STACK, pts.dtype),
-                      np.empty(_kernels.LEAF, pts.dtype))
+        dist = np.empty(k, pts.dtype)
+        _kernels._nearest(pts, order, left, right, first, last, lo, hi, roots[queried[j]], q, k, np.empty(k, np.intp),
+                          dist, np.empty(_kernels._STACK, np.intp), np.empty(_kernels._STACK, pts.dtype),
+                          np.empty(_kernels.LEAF, pts.dtype))
+        out[j] = dist[k - 1]
 
 
 def _median_us(values: list[float], skip: int) -> float:
@@ -159,7 +105,7 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
               dtype: type) -> dict[str, list[float]]:
     """The live step's arithmetic in plain loops, in ``dtype``."""
     look, _ = policy._lookup('allowed')
-    pts, _order, left, right, first, last, lo, hi, roots = look.index.arrays
+    pts, order, left, right, first, last, lo, hi, roots = look.index.arrays
     tracker = StateTracker.from_model(model, 'window')
     width, k_hist = tracker._width, tracker.k
     proj = tracker._proj if tracker._proj is not None else np.eye(tracker.obs_dim)
@@ -183,7 +129,7 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
         e = np.exp(sums - a['hc2'] - norm * dtype(tracker._h_scale))
         x = a['emb'][0] + e @ a['emb'][1:]
         t2 = time.perf_counter()
-        _searches(a['pts'], left, right, first, last, a['lo'], a['hi'], roots, look.queried,
+        _searches(a['pts'], order, left, right, first, last, a['lo'], a['hi'], roots, look.queried,
                   (x / a['scale']).astype(dtype), look.k, found)
         t3 = time.perf_counter()
         h[:-1], h[-1] = h[1:].copy(), newest  # the next window's older share, after the action
