@@ -89,7 +89,7 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
                                  'ratio_to_optimal': float(after[:len(opt)].mean() / opt.mean())}
     out['paired_after_minus_before'] = paired(before, after)
-    out['steps_after'] = np.asarray(after).tolist()
+    out['steps_after_minus_before'] = np.asarray(after) - before  # for the pooled interval; not written
     return out
 
 
@@ -113,9 +113,8 @@ def main() -> int:
                 cell = _cell(args.cells, task, seed)
                 rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
                                args.select_episodes)
-                before = np.asarray(next(a for a in cell['agents'] if a.get('model') == rec['model'])['steps'])
-                diffs.append(np.asarray(rec['steps_after']) - before)
-                records.append({k: v for k, v in rec.items() if k != 'steps_after'})
+                diffs.append(rec.pop('steps_after_minus_before'))
+                records.append(rec)
                 b, a = rec['reported_before'], rec['reported_after']
                 lo_hi = rec['paired_after_minus_before']
                 table.append(f'| {task} | {method} | {seed} | {rec["explore_before"]} → {rec["explore_after"]} | '
