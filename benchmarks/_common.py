@@ -59,3 +59,15 @@ def bench_model(path: Path, *, quick: bool) -> Path:
     model = train_model(make_traces(episodes, 7), world='room', method='ppsr', dim=5, layout='paper',
                         protocol='best', best=best, **sizes)
     return model.save(path, overwrite=True)
+
+
+def walk_images() -> tuple[Any, Any]:
+    """The live benchmarks' input: 256 random room actions (seed 0) and the images one robot sees after each,
+    scaled as the learner sees them."""
+    import numpy as np
+
+    from sim_nodes.room import RoomEnv
+
+    env = RoomEnv(1, seed=0)
+    walk = np.random.default_rng(0).integers(0, 6, size=256)
+    return walk, np.stack([env.step(walk[t:t + 1]).reshape(-1) for t in range(len(walk))]) / 255.0

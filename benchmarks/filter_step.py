@@ -24,10 +24,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import bench_model, write  # noqa: E402
+from _common import bench_model, walk_images, write  # noqa: E402
 
 from ppsr_ros.model import load_model  # noqa: E402
-from sim_nodes.room import RoomEnv  # noqa: E402
 
 
 def timed(fn, n: int) -> list[float]:  # noqa: ANN001
@@ -53,9 +52,7 @@ def main() -> None:
         model = load_model(path)
     repeats = 50 if args.quick else args.repeats
     filt, policy = model.make_filter(), model.policy()
-    env = RoomEnv(1, seed=0)
-    walk = np.random.default_rng(0).integers(0, 6, size=256)
-    images = np.stack([env.step(walk[t:t + 1]).reshape(-1) for t in range(len(walk))]) / 255.0
+    walk, images = walk_images()
     policy.act(filt.belief[None, :])  # build the look-up's index and load the kernels once
 
     i = [0]

@@ -30,13 +30,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import bench_model, write  # noqa: E402
+from _common import bench_model, walk_images, write  # noqa: E402
 
 from ppsr_ros import _kernels  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.planning import Policy  # noqa: E402
 from ppsr_ros.states import StateTracker  # noqa: E402
-from sim_nodes.room import RoomEnv  # noqa: E402
 
 _JIT = {'cache': True, 'nogil': True}
 
@@ -71,13 +70,6 @@ def _searches(pts, order, left, right, first, last, lo, hi, roots, queried, q, k
 
 def _median_us(values: list[float], skip: int) -> float:
     return statistics.median(values[skip:]) * 1e6
-
-
-def _walk(steps: int) -> tuple[np.ndarray, np.ndarray]:
-    env = RoomEnv(1, seed=0)
-    walk = np.random.default_rng(0).integers(0, 6, size=256)
-    images = np.stack([env.step(walk[t:t + 1]).reshape(-1) for t in range(len(walk))]) / 255.0
-    return walk, images
 
 
 def live(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, steps: int) -> dict[str, list[float]]:
@@ -165,7 +157,7 @@ def main() -> None:
                 f'a third of the points ({len(third)})': fewer,
                 f'k {min(10, base.neighbours)} and a third of the points': dataclasses.replace(
                     fewer, neighbours=min(10, base.neighbours), _cache={})}
-    walk, images = _walk(steps)
+    walk, images = walk_images()
     runs: dict[str, list[dict[str, float]]] = {}
     for _ in range(repeats):  # alternations: the machine drifts within a run
         for name, policy in variants.items():
