@@ -217,12 +217,18 @@ class StateTracker:
                 f.resets += int((bad & valid).sum())
                 b = np.where(valid[:, None], nxt, b)
             return b
+        done = (self.k - 1) * self._width
+        if len(idx) == 1:
+            # the live step: its one row without the shares' bookkeeping below, the same arithmetic (one
+            # warm row of the projected room model: 47-69 against 63-85 us, four alternations)
+            prepared = self._ahead[idx[0]] == 2
+            return window_states(self._windows(idx).reshape(1, -1), self._hct, self._hc2, self._h_scale,
+                                 self._emb_t, self._acc[idx] if prepared else None, done)
         # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
         # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
         out = np.empty((len(idx), self._emb_t.shape[1]))
         ready = self._ahead[idx] == 2  # prepared: only the newest observation's share is left to sum
-        done = (self.k - 1) * self._width
         for part, prepared in ((np.flatnonzero(~ready), False), (np.flatnonzero(ready), True)):
             for at in np.array_split(part, -(-len(part) // _WINDOW_ROWS)) if len(part) else ():
                 share = idx[at]

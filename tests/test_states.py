@@ -70,8 +70,9 @@ def test_prepared_window_state_equals_it_at_once(window_model: Path, walks) -> N
         if s != 2:  # a step without a prepare before it
             ahead.prepare()
             one.prepare()
-        if s == 3:
-            np.testing.assert_array_equal(ahead.states(), plain.states())  # prepared, not stepped yet
+        if s == 3:  # prepared, not stepped yet: the sums are the next window's, not this one's
+            np.testing.assert_array_equal(ahead.states(), plain.states())
+            np.testing.assert_array_equal(one.states()[0], plain.states()[0])
         plain.step(walks.actions[:, s], walks.observations[:, s + 1])
         ahead.step(walks.actions[:, s], walks.observations[:, s + 1])
         one.step(walks.actions[:1, s], walks.observations[:1, s + 1])
