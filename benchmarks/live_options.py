@@ -9,7 +9,9 @@ at a smaller k, or among a random third of the points (the issue's budget of abo
 plan: these rows say what each lever would buy in time, not in steps. Then the step's arithmetic as a
 prototype of plain numba loops, compiled once for float64 and once for float32 (the projection, the
 newest image's share, the kernel values and embedding, the five searches; the older share summed
-after the action): what half the bytes would buy. Floor, in the same run: the live step as planned.
+after the action): what half the bytes would buy. And the step as planned with 1 ms before each
+image spent asleep (as ``belief_runtime``'s worker waits for its image) or in a busy loop: what a
+core that has been idle costs the step. Floor, in the same run: the live step as planned.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from ppsr_ros.planning import Policy  # noqa: E402
 from ppsr_ros.states import StateTracker  # noqa: E402
 
 _JIT = {'cache': True, 'nogil': True}
+_GAP_S = 1e-3  # between two images (the gap rows): about the echo node's turn in runtime_latency.py
 
 
 @nb.njit(parallel=True, **_JIT)
@@ -72,14 +75,26 @@ def _median_us(values: list[float], skip: int) -> float:
     return statistics.median(values[skip:]) * 1e6
 
 
-def live(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, steps: int) -> dict[str, list[float]]:
-    """The production live step (StateTracker + Policy.act), as filter_step.py times it."""
+def _wait(gap: str) -> None:
+    """Before an image: nothing, 1 ms asleep (as the node's worker waits for its image) or 1 ms busy."""
+    if gap == 'asleep':
+        time.sleep(_GAP_S)
+    elif gap == 'busy':
+        until = time.perf_counter() + _GAP_S
+        while time.perf_counter() < until:
+            pass
+
+
+def live(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, steps: int,
+         gap: str = '') -> dict[str, list[float]]:
+    """The production live step (StateTracker + Policy.act), as filter_step.py times it; ``gap``: :func:`_wait`."""
     tracker = StateTracker.from_model(model, 'window')
     tracker.start(images[:1])
     policy.act(tracker.states(), seed=0, episodes=np.array([0]), step=0)  # build the look-up once
     parts: dict[str, list[float]] = {'tracker step': [], 'state': [], 'policy look-up': []}
     for i in range(1, steps + 1):
         t = i % len(walk)
+        _wait(gap)
         t0 = time.perf_counter()
         tracker.step(walk[t:t + 1], images[t:t + 1])
         t1 = time.perf_counter()
@@ -163,6 +178,10 @@ def main() -> None:
         for name, policy in variants.items():
             parts = live(model, policy, walk, images, steps)
             runs.setdefault(name, []).append({p: _median_us(v, skip) for p, v in parts.items()})
+        for gap in ('asleep', 'busy'):  # the idle rows: the planned step after 1 ms of sleep, or of a busy loop
+            parts = live(model, base, walk, images, steps, gap)
+            runs.setdefault(f'as planned, each image after 1 ms {gap}', []).append(
+                {p: _median_us(v, skip) for p, v in parts.items()})
         for dtype in (np.float64, np.float32):
             parts = prototype(model, base, walk, images, steps, dtype)
             runs.setdefault(f'prototype loops, {np.dtype(dtype).name}', []).append(
