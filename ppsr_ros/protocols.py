@@ -13,6 +13,9 @@
     gamma = 0.9 on a screening share of the points (the first ``screen`` of the walks), then k in
     {4, 10} x gamma in {0.9, 0.95} on all of them, then the exploration probability in {0, 0.05,
     0.1, 0.2} (a uniformly random allowed action instead of the greedy one, :mod:`ppsr_ros.planning`).
+    ``state_search='each'`` screens only the rewards of each state kind and searches every state's k x
+    gamma grid, choosing the state after its grid (about three times the planning time): the screen at
+    k = 4 can prefer a state that loses once k grows (``results/evaluation/state_search/``).
     A grid whose best value is its last grows past it (k doubles up to 40, 1 - gamma halves while
     gamma stays <= 0.99, the exploration steps on by its last step up to 0.5) until the best is
     inside it or the cap is reached: a search that stops at its own edge has not found the best. A
@@ -38,10 +41,13 @@ from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
-__all__ = ['PROTOCOLS', 'SELECT_SEED', 'BestSettings', 'belief_experience', 'cached_oracle', 'oracle_experience',
-           'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience', 'tracked_experience']
+__all__ = ['PROTOCOLS', 'SELECT_SEED', 'STATE_SEARCHES', 'BestSettings', 'belief_experience', 'cached_oracle',
+           'oracle_experience', 'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience',
+           'tracked_experience']
 
 PROTOCOLS = ('paper', 'best')
+#: how ``best`` chooses the state kind: on the screen (k = 4), or after each state's k x gamma grid
+STATE_SEARCHES = ('screen', 'each')
 #: selection starts come from seed ``SELECT_SEED + seed``; the simulated belief points from ``POINTS_SEED + seed``
 SELECT_SEED = 1000
 POINTS_SEED = 500_000
@@ -128,6 +134,7 @@ class BestSettings:
     steps: int = 5
     select_episodes: int = 500
     screen: float = 0.2
+    state_search: str = 'screen'  # 'screen': the state chosen on the screen; 'each': after each state's k x gamma grid
     max_steps: int | None = None  # the selection episodes' step cap; None: the world's (room 100, pen 30)
     states: tuple[str, ...] = STATE_KINDS
     rewards: tuple[str, ...] = REWARD_SCHEMES
@@ -157,7 +164,7 @@ class BestSettings:
         """The selection's settings as JSON (kept in a planned model's record)."""
         return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
                 'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
-                'max_explore': self.max_explore}
+                'max_explore': self.max_explore, 'state_search': self.state_search}
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -187,12 +194,13 @@ def _screen(points: dict[str, Transitions], walks: int, share: float) -> dict[st
     return {name: _first_walks(exp, walks, keep) for name, exp in points.items()}
 
 
-def _staged(points: Callable[[dict[str, Any], bool], Transitions], first: list[dict[str, Any]], cfg: BestSettings,
-            run: Callable[[Transitions, dict[str, Any]], float], report: Report
+def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[list[dict[str, Any]]],
+            cfg: BestSettings, run: Callable[[Transitions, dict[str, Any]], float], report: Report
             ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Screen ``first`` on the screening share, then k x gamma around the winner on all the points, then
-    the winner's exploration probability (no new plan: it changes only how the policy acts). The first two
-    stages act with the first of ``cfg.explores``; a candidate met twice is run once."""
+    """For each group of candidates: screen them on the screening share, then k x gamma around the group's
+    winner on all the points; the group whose k x gamma best has the fewest steps wins (the first of
+    equals); then the winner's exploration probability (no new plan: it changes only how the policy
+    acts). The first two stages act with the first of ``cfg.explores``; a candidate met twice is run once."""
     memo: dict[tuple[bool, tuple[tuple[str, Any], ...]], float] = {}
 
     def measured(c: dict[str, Any], screen: bool) -> float:
@@ -202,13 +210,22 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], first: list[d
             memo[key] = run(points(c, screen), c)
         return memo[key]
 
-    chosen, tried = _select(first, lambda c: measured(c, True), report)
-    for t in tried:
-        t['points'] = 'screen'
-    chosen, tried2 = _grid(chosen, {'neighbours': cfg.neighbours, 'gamma': cfg.gammas},
-                           lambda c: measured(c, False), cfg, report)
+    tried: list[dict[str, Any]] = []
+    chosen: dict[str, Any] | None = None
+    value = np.inf
+    for group in groups:
+        screened, tried1 = _select(group, lambda c: measured(c, True), report)
+        for t in tried1:
+            t['points'] = 'screen'
+        gridded, tried2 = _grid(screened, {'neighbours': cfg.neighbours, 'gamma': cfg.gammas},
+                                lambda c: measured(c, False), cfg, report)
+        tried += tried1 + tried2
+        best = min(t['mean_steps'] for t in tried2)
+        if chosen is None or best < value:
+            chosen, value = gridded, best
+    assert chosen is not None, 'no candidates'
     chosen, tried3 = _grid(chosen, {'explore': cfg.explores}, lambda c: measured(c, False), cfg, report)
-    return chosen, tried + tried2 + tried3
+    return chosen, tried + tried3
 
 
 def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], float], report: Report
@@ -292,10 +309,13 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
         stats, _ = evaluate_agent('belief', policy=policy, tracker=StateTracker.from_model(model, c['state']), **select)
         return float(stats.steps.mean())
 
+    if cfg.state_search not in STATE_SEARCHES:
+        raise ValueError(f'state_search {cfg.state_search!r}: expected one of {", ".join(STATE_SEARCHES)}')
     first = [{'state': s, 'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]}
              for s, r in itertools.product(points, cfg.rewards)]
+    groups = [first] if cfg.state_search == 'screen' else [[c for c in first if c['state'] == s] for s in points]
     chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['state']][c['rewards']],
-                            first, cfg, run, show)
+                            groups, cfg, run, show)
     experience = points[chosen['state']][chosen['rewards']]
     policy = _planned(planned, experience, world, chosen)
     info = {'protocol': 'best', 'state': chosen['state'], 'rewards': chosen['rewards'],
@@ -327,7 +347,7 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
         return float(evaluate_agent('oracle', policy=policy, **select)[0].steps.mean()) if policy.converged else np.inf
 
     first = [{'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]} for r in cfg.rewards]
-    chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['rewards']], first, cfg, run,
+    chosen, tried = _staged(lambda c, screen: (screened if screen else points)[c['rewards']], [first], cfg, run,
                             report or (lambda line: None))
     policy = _planned(planned, points[chosen['rewards']], world, chosen)
     return policy, {**chosen, 'selection': tried}

@@ -93,8 +93,10 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings, learned: PsrMode
     if proto == 'paper':
         return True
     sel = p.get('selection') or {}
+    settings = sel.get('settings')  # none: an older selection; no state_search: planned before it, on the screen
     return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
-        and sel.get('screen') == best.screen and sel.get('settings') == best.record()  # none: an older selection
+        and sel.get('screen') == best.screen and settings is not None \
+        and {'state_search': 'screen', **settings} == best.record()
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
@@ -118,7 +120,8 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
         for proto in args.protocols:
             t = time.monotonic()
-            best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes)
+            best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes,
+                                state_search=args.state_search)
             name = f'{method}_{proto}_seed{seed}'
             planned = out_dir / 'models' / f'{task}_{name}.npz'
             if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best, learned):
@@ -158,6 +161,9 @@ def main() -> None:
                         help=f'best: simulated walks for the points ({BestSettings.traces})')
     parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes,
                         help=f'best: selection starts ({BestSettings.select_episodes})')
+    parser.add_argument('--state-search', choices=['screen', 'each'], default=BestSettings.state_search,
+                        help="best: the state kind chosen on the screen, or after each state's k x gamma grid "
+                             f'({BestSettings.state_search})')
     parser.add_argument('--reuse-models', action='store_true',
                         help='load the models kept in <out>/models/ (learned; planned with the same protocol and '
                              'budget) instead of making them again')

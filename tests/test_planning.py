@@ -225,6 +225,41 @@ def test_a_selection_grid_grows_past_its_edge_until_the_best_is_inside() -> None
     assert tries == [0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5] and best['explore'] == 0.5
 
 
+
+def test_the_state_search_each_grids_every_state_before_choosing() -> None:
+    """``state_search='screen'`` chooses the state on the screen (k 4, gamma 0.9) and grids only the
+    winner; ``'each'`` grids every state and chooses the one whose k x gamma best is lowest, then searches
+    exploration for that state alone. Here ``'fast'`` wins the screen but ``'slow'`` improves with k."""
+    from ppsr_ros import protocols
+
+    def score(c: dict, screen: bool) -> float:
+        k, g, e = c['neighbours'], c['gamma'], c['explore']
+        base = {'fast': 10.0 - 0.1 * np.log2(k), 'slow': 11.0 - 1.5 * np.log2(k / 4)}[c['state']]
+        return base + (0.5 if screen else 0.0) + abs(g - 0.95) + abs(e - 0.1) + (c['rewards'] == 'paper')
+
+    first = [{'state': s, 'rewards': r, 'neighbours': 4, 'gamma': 0.9} for s in ('fast', 'slow')
+             for r in ('paper', 'scaled')]
+    for search, want in (('screen', 'fast'), ('each', 'slow')):
+        seen: list[tuple[bool, dict]] = []
+        cfg = protocols.BestSettings(state_search=search)
+        groups = [first] if search == 'screen' else [[c for c in first if c['state'] == s] for s in ('fast', 'slow')]
+
+        def run(points: tuple, c: dict, seen: list = seen) -> float:
+            seen.append((points[1], c))
+            return score(c, points[1])
+
+        chosen, tried = protocols._staged(lambda c, screen: (c['state'], screen), groups, cfg, run, lambda line: None)
+        assert chosen['state'] == want and chosen['rewards'] == 'scaled' and chosen['gamma'] == 0.95
+        assert chosen['explore'] == 0.1 and chosen['neighbours'] == 40
+        gridded = {c['state'] for screen, c in seen if not screen}
+        assert gridded == ({'fast'} if search == 'screen' else {'fast', 'slow'})
+        explored = {c['state'] for screen, c in seen if not screen and c['explore'] != cfg.explores[0]}
+        assert explored == {want}                                   # exploration for the winner only
+        keys = [(screen, tuple(sorted(c.items()))) for screen, c in seen]
+        assert len(keys) == len(set(keys))                          # each candidate measured once
+        assert len(tried) == len(seen) + 1   # all recorded; the exploration grid's first is the k x gamma winner
+        assert min(t['mean_steps'] for t in tried if 'explore' in t) == score(chosen, False)
+
 @pytest.mark.parametrize('protocol', ['paper', 'best'])
 def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, tmp_path: Path,
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:

@@ -182,6 +182,22 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert model.policy().explore == p['explore']
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
+    assert p['selection']['settings']['state_search'] == 'screen'
+    # --state-search each: per state kind its 2 reward screens and its k x gamma (here one value), the state of
+    # the fewest steps there, then exploration for that state alone
+    each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
+                 '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
+                 '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
+                 '--gamma', '0.9', '--state-search', 'each')
+    assert each.returncode == 0, each.stderr
+    q = load_model(tmp_path / 'each.npz').meta['policy']
+    tried = q['selection']['tried']
+    assert q['selection']['settings']['state_search'] == 'each'
+    assert [t.get('points') for t in tried] == ['screen', 'screen', None] * 3 + [None] * 4
+    grids = {t['state']: t['mean_steps'] for t in tried[:9] if t.get('points') is None}
+    assert len(grids) == 3 and q['state'] == min(grids, key=grids.get)
+    assert {t['state'] for t in tried[9:]} == {q['state']}
+    assert [t['explore'] for t in tried[9:]] == [0.0, 0.05, 0.1, 0.2]
     for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous')):
         def edit(meta: dict, key: str = key, bad: str = bad) -> None:
             meta['policy'][key] = bad

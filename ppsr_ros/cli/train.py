@@ -54,6 +54,9 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--plan-steps', type=COUNT, default=None, help='steps of each (default 3 paper, 5 best)')
     train.add_argument('--state', choices=['recursive', 'window-filter', 'window'], default=None,
                        help='best: fix the state kind instead of choosing it')
+    train.add_argument('--state-search', choices=['screen', 'each'], default='screen',
+                       help="best: choose the state kind on the screen at k 4 (screen), or after each state's own k x "
+                            "gamma grid (each: about three times the planning time) (default screen)")
     train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
                        help='best: fix the reward scheme instead of choosing it')
     # The grids below are BestSettings' (ppsr_ros.protocols, imported only when training runs, to keep
@@ -166,7 +169,7 @@ def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: s
     from ppsr_ros.training import train_model
 
     k = args.k
-    best = BestSettings(select_episodes=args.select_episodes)
+    best = BestSettings(select_episodes=args.select_episodes, state_search=args.state_search)
     for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
                          ('gammas', args.gamma), ('explores', args.explore)):
         if value is not None:
