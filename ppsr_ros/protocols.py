@@ -9,13 +9,14 @@
     their states tracked as at run time, about 10^5 transitions (``traces x steps``). The state kind
     (:data:`ppsr_ros.states.STATE_KINDS`), the reward scheme (:data:`ppsr_ros.worlds.REWARD_SCHEMES`),
     k and gamma are chosen on *selection* starts -- a start stream of its own (seed ``SELECT_SEED +
-    seed``), never the starts an evaluation reports -- first the state kind and rewards at k = 4,
+    seed``), never the starts an evaluation reports -- for each state kind, first its rewards at k = 4,
     gamma = 0.9 on a screening share of the points (the first ``screen`` of the walks), then k in
-    {4, 10} x gamma in {0.9, 0.95} on all of them, then the exploration probability in {0, 0.05,
-    0.1, 0.2} (a uniformly random allowed action instead of the greedy one, :mod:`ppsr_ros.planning`).
-    ``state_search='each'`` screens only the rewards of each state kind and searches every state's k x
-    gamma grid, choosing the state after its grid (about three times the planning time): the screen at
-    k = 4 can prefer a state that loses once k grows (``results/evaluation/state_search/``).
+    {4, 10} x gamma in {0.9, 0.95} on all of them; the state kind whose grid did best; then the
+    exploration probability in {0, 0.05, 0.1, 0.2} (a uniformly random allowed action instead of
+    the greedy one, :mod:`ppsr_ros.planning`). ``state_search='screen'`` (the default until
+    2026-12-20) chooses the state kind with its rewards on the screen and searches the winner's grid
+    alone (about two thirds of the time), but at k = 4 the screen can prefer a state that loses once
+    k grows (``results/evaluation/state_search/``).
     A grid whose best value is its last grows past it (k doubles up to 40, 1 - gamma halves while
     gamma stays <= 0.99, the exploration steps on by its last step up to 0.5) until the best is
     inside it or the cap is reached: a search that stops at its own edge has not found the best. A
@@ -134,7 +135,7 @@ class BestSettings:
     steps: int = 5
     select_episodes: int = 500
     screen: float = 0.2
-    state_search: str = 'screen'  # 'screen': the state chosen on the screen; 'each': after each state's k x gamma grid
+    state_search: str = 'each'  # 'each': the state chosen after each state's k x gamma grid; 'screen': on the screen
     max_steps: int | None = None  # the selection episodes' step cap; None: the world's (room 100, pen 30)
     states: tuple[str, ...] = STATE_KINDS
     rewards: tuple[str, ...] = REWARD_SCHEMES

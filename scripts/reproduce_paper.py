@@ -161,7 +161,7 @@ def main() -> None:
                         help=f'best: simulated walks for the points ({BestSettings.traces})')
     parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes,
                         help=f'best: selection starts ({BestSettings.select_episodes})')
-    parser.add_argument('--state-search', choices=['screen', 'each'], default=BestSettings.state_search,
+    parser.add_argument('--state-search', choices=['each', 'screen'], default=BestSettings.state_search,
                         help="best: the state kind chosen on the screen, or after each state's k x gamma grid "
                              f'({BestSettings.state_search})')
     parser.add_argument('--reuse-models', action='store_true',

@@ -32,8 +32,9 @@ def test_a_kept_plan_is_reused_only_from_its_own_learned_model(small_room_model:
     assert not reproduce_paper._same_plan(raw, 'paper', best, raw)
     assert not reproduce_paper._same_plan(raw, 'best', BestSettings(**{**SMALL_BEST, 'traces': 6000}), raw)
     # the other state search: planned again; a record from before state_search existed was the screen's
-    assert not reproduce_paper._same_plan(raw, 'best', BestSettings(**SMALL_BEST, state_search='each'), raw)
+    screen = BestSettings(**SMALL_BEST, state_search='screen')
+    assert best.state_search == 'each' and not reproduce_paper._same_plan(raw, 'best', screen, raw)
     older = load_model(small_room_model)
     del older.meta['policy']['selection']['settings']['state_search']
-    assert reproduce_paper._same_plan(older, 'best', best, older)
-    assert not reproduce_paper._same_plan(older, 'best', BestSettings(**SMALL_BEST, state_search='each'), older)
+    assert reproduce_paper._same_plan(older, 'best', screen, older)
+    assert not reproduce_paper._same_plan(older, 'best', best, older)

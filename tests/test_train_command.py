@@ -165,7 +165,7 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     done = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'best'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
-                 '--gamma', '0.9')
+                 '--gamma', '0.9', '--state-search', 'screen')
     assert done.returncode == 0, done.stderr
     model = load_model(tmp_path / 'best.npz')
     p = model.meta['policy']
@@ -183,12 +183,12 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
     assert p['selection']['settings']['state_search'] == 'screen'
-    # --state-search each: per state kind its 2 reward screens and its k x gamma (here one value), the state of
-    # the fewest steps there, then exploration for that state alone
+    # the default, --state-search each: per state kind its 2 reward screens and its k x gamma (here one value),
+    # the state of the fewest steps there, then exploration for that state alone
     each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
-                 '--gamma', '0.9', '--state-search', 'each')
+                 '--gamma', '0.9')
     assert each.returncode == 0, each.stderr
     q = load_model(tmp_path / 'each.npz').meta['policy']
     tried = q['selection']['tried']

@@ -54,9 +54,10 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--plan-steps', type=COUNT, default=None, help='steps of each (default 3 paper, 5 best)')
     train.add_argument('--state', choices=['recursive', 'window-filter', 'window'], default=None,
                        help='best: fix the state kind instead of choosing it')
-    train.add_argument('--state-search', choices=['screen', 'each'], default='screen',
-                       help="best: choose the state kind on the screen at k 4 (screen), or after each state's own k x "
-                            "gamma grid (each: about three times the planning time) (default screen)")
+    train.add_argument('--state-search', choices=['each', 'screen'], default='each',
+                       help="best: choose the state kind after each kind's own k x gamma grid (each), or on the screen "
+                            "at k 4 with only the winner's grid searched (screen: about two thirds of the time; the "
+                            "default until 2026-12-20) (default each)")
     train.add_argument('--rewards', choices=['paper', 'scaled'], default=None,
                        help='best: fix the reward scheme instead of choosing it')
     # The grids below are BestSettings' (ppsr_ros.protocols, imported only when training runs, to keep
