@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import re
 import signal
 import subprocess
-import time
+import threading
 from pathlib import Path
 
 import pytest
@@ -40,17 +42,29 @@ def test_ctrl_c_stops_everything_and_marks_the_bag_partial(tmp_path: Path) -> No
     out = tmp_path / 'interrupted'
     marker = str(out)
     proc = subprocess.Popen([str(BIN / 'ppsr'), 'record', '--world', 'room', '--episodes', '100000',
-                             '--out', str(out), '--namespace', '/rec_cmd_int', '--quiet'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                             '--out', str(out), '--namespace', '/rec_cmd_int'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    chunks: list[bytes] = []
+    assert proc.stderr is not None
+    reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: os.read(proc.stderr.fileno(), 4096), b'')),
+                              daemon=True)
+    reader.start()
+
+    def episodes_done() -> int:  # the progress bar: "recording [##...] N/100000 (r/s)"
+        found = re.findall(r'recording \[[#.]*\] (\d+)/100000', b''.join(chunks).decode(errors='replace'))
+        return int(found[-1]) if found else 0
+
     try:
         partial = tmp_path / 'interrupted.partial'
-        assert wait_for(lambda: any(partial.glob('*.mcap')), 30.0)
-        time.sleep(2.0)
+        # two episodes reported by the explorer: the recorder has had the first one's messages for a while
+        assert wait_for(lambda: episodes_done() >= 2, 60.0), b''.join(chunks)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
+    reader.join(timeout=10)
+    err = b''.join(chunks).decode(errors='replace')
     assert proc.returncode == 130, err
     assert 'interrupted' in err and 'not presented as complete' in err
     assert not out.exists()
