@@ -285,6 +285,8 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
               ) -> tuple[Transitions, Policy, dict[str, Any]]:
     """This project's planner for a model (module docstring); returns the experience, the policy, the record."""
     cfg = settings or BestSettings()
+    if cfg.state_search not in STATE_SEARCHES:
+        raise ValueError(f'state_search {cfg.state_search!r}: expected one of {", ".join(STATE_SEARCHES)}')
     show = report or (lambda line: None)
     world = model.meta['world']
     layout = model.meta.get('layout') or 'paper'
@@ -310,8 +312,6 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
         stats, _ = evaluate_agent('belief', policy=policy, tracker=StateTracker.from_model(model, c['state']), **select)
         return float(stats.steps.mean())
 
-    if cfg.state_search not in STATE_SEARCHES:
-        raise ValueError(f'state_search {cfg.state_search!r}: expected one of {", ".join(STATE_SEARCHES)}')
     first = [{'state': s, 'rewards': r, 'neighbours': cfg.neighbours[0], 'gamma': cfg.gammas[0]}
              for s, r in itertools.product(points, cfg.rewards)]
     groups = [first] if cfg.state_search == 'screen' else [[c for c in first if c['state'] == s] for s in points]

@@ -37,7 +37,7 @@ from paired_cells import interval  # noqa: E402  (this folder: the bootstrap bot
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import PsrModel, load_model  # noqa: E402
-from ppsr_ros.protocols import BestSettings  # noqa: E402
+from ppsr_ros.protocols import STATE_SEARCHES, BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
 from ppsr_ros.training import history_components_for, plan_model, subsample, train_model  # noqa: E402
@@ -161,7 +161,7 @@ def main() -> None:
                         help=f'best: simulated walks for the points ({BestSettings.traces})')
     parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes,
                         help=f'best: selection starts ({BestSettings.select_episodes})')
-    parser.add_argument('--state-search', choices=['each', 'screen'], default=BestSettings.state_search,
+    parser.add_argument('--state-search', choices=STATE_SEARCHES, default=BestSettings.state_search,
                         help="best: the state kind chosen on the screen, or after each state's k x gamma grid "
                              f'({BestSettings.state_search})')
     parser.add_argument('--reuse-models', action='store_true',

@@ -259,6 +259,8 @@ def test_the_state_search_each_grids_every_state_before_choosing() -> None:
         assert len(keys) == len(set(keys))                          # each candidate measured once
         assert len(tried) == len(seen) + 1   # all recorded; the exploration grid's first is the k x gamma winner
         assert min(t['mean_steps'] for t in tried if 'explore' in t) == score(chosen, False)
+    with pytest.raises(ValueError, match="state_search 'both': expected one of screen, each"):
+        protocols.plan_best(None, seed=0, settings=protocols.BestSettings(state_search='both'))
 
 @pytest.mark.parametrize('protocol', ['paper', 'best'])
 def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, tmp_path: Path,
