@@ -58,8 +58,10 @@ def plan(args: argparse.Namespace) -> int:
     cell = _cell(args.cell)
     seed = _seed(cell)
     learned = load_model(args.learned)
-    cfg = BestSettings(states=(args.state,), select_episodes=int(cell['selection'][f'{args.model}_seed{seed}']
-                                                                 ['episodes']))
+    name = f'{args.model}_seed{seed}'
+    made = cell['policies'][name]  # the cell's budget: its belief points and selection starts
+    cfg = BestSettings(states=(args.state,), traces=int(made['plan_traces']), steps=int(made['plan_steps']),
+                       select_episodes=int(cell['selection'][name]['episodes']))
     experience, policy, info = plan_best(learned, seed=seed, settings=cfg, report=lambda line: print(line, flush=True))
     model = copy.deepcopy(learned)
     model.attach_policy(experience, policy, **info)
