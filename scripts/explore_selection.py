@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from exploration_effect import paired  # noqa: E402
-from paired_cells import interval  # noqa: E402
+from paired_cells import interval, read_cell  # noqa: E402
 
 from ppsr_ros.errors import ModelError  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
@@ -39,11 +39,7 @@ from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
 
 
 def _cell(cells: Path, task: str, seed: int) -> dict:
-    path = cells / f'{task}_seed{seed}.json'
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise SystemExit(f'explore_selection: {path}: cannot read: {exc}') from None
+    return read_cell(cells / f'{task}_seed{seed}.json', 'explore_selection')
 
 
 def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int) -> dict:

@@ -21,13 +21,18 @@ from pathlib import Path
 import numpy as np
 
 
+def read_cell(path: Path, prog: str = 'paired_cells') -> dict:
+    """A cell of ``reproduce_paper.py`` (one JSON file), or a one-line exit naming ``prog`` and the file."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f'{prog}: {path}: cannot read: {exc}') from None
+
+
 def agent(folder: Path, task: str, seed: int, model: str) -> tuple[dict, dict]:
     """The cell's record and its agent ``<model>_seed<seed>``."""
     path = folder / f'{task}_seed{seed}.json'
-    try:
-        cell = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise SystemExit(f'paired_cells: {path}: cannot read: {exc}') from None
+    cell = read_cell(path)
     rows = {a.get('model'): a for a in cell['agents']}
     name = f'{model}_seed{seed}'
     if name not in rows or 'steps' not in rows[name]:

@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from paired_cells import read_cell  # noqa: E402  (this folder)
+
 from ppsr_ros.evaluation import run_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.protocols import BestSettings, plan_best  # noqa: E402
@@ -44,10 +47,7 @@ def _grid_best(tried: list[dict]) -> tuple[float, dict]:
 
 
 def _cell(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise SystemExit(f'state_search: {path}: cannot read: {exc}') from None
+    return read_cell(path, 'state_search')
 
 
 def _seed(cell: dict) -> int:
@@ -140,7 +140,7 @@ def main() -> int:
         p.add_argument('--out', type=Path, required=True)
         if cmd == 'plan':
             p.add_argument('--learned', type=Path, required=True, help='the learned model of the cell (no policy)')
-            p.add_argument('--state', required=True, help='the state kind to search')
+            p.add_argument('--state', required=True, choices=STATE_KINDS, help='the state kind to search')
         else:
             p.add_argument('--planned', type=Path, required=True, help="the cell's planned model")
     args = parser.parse_args()
