@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ppsr_ros.learning import BeliefFilter, label_vectors
-from ppsr_ros.planning import Policy
+from ppsr_ros.planning import Policy, Visits
 from ppsr_ros.states import StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import get_world
@@ -119,6 +119,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         tracker.start(obs0)
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
     cols = list(dims) if dims is not None else None
+    visits = Visits() if policy is not None and policy.revisit != 'same' else None  # what each episode did where
     clock = _StageClock(timings)
     for t in range(max_steps):
         rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
@@ -130,12 +131,13 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         elif kind == 'oracle':
             assert policy is not None
             actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric), seed=seed,
-                                    episodes=env.ids[rows], step=t)
+                                    episodes=env.ids[rows], step=t, visits=visits)
         else:
             assert policy is not None and tracker is not None
             x = tracker.states(rows)
             clock.lap('state')
-            actions, _ = policy.act(x if cols is None else x[:, cols], seed=seed, episodes=env.ids[rows], step=t)
+            actions, _ = policy.act(x if cols is None else x[:, cols], seed=seed, episodes=env.ids[rows], step=t,
+                                    visits=visits)
         if taken is not None:
             taken[rows, t] = actions
         clock.lap('decide')
@@ -146,6 +148,8 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         total[rows] += r
         steps[rows[goal]] = t + 1
         done[rows[goal]] = True
+        if visits is not None:
+            visits.forget(env.ids[rows[goal]])
         clock.lap('reward')
         if tracker is not None:
             tracker.step(actions, obs, rows)
@@ -295,7 +299,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         oracle.require_converged()
         add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
-            explore=oracle.explore, rewards=chosen['rewards'])
+            explore=oracle.explore, revisit=oracle.revisit, rewards=chosen['rewards'])
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])
@@ -304,7 +308,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         stats = run_agent('belief', model=m, **spread)
         add(f'{method} d={d} {proto} ({name})', method, list(range(d)), stats, model=name, protocol=proto, state=state,
             rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'],
-            explore=p.get('explore', 0.0))
+            explore=p.get('explore', 0.0), revisit=p.get('revisit', 'same'))
         if name not in with_subsets:
             continue
         select = dict(common, seed=seed + SELECT_SEED, episodes=max(episodes // 10, 200))
@@ -314,7 +318,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         for r in range(1, d + 1):
             for combo in itertools.combinations(range(d), r):
                 pol = plan(m.experience(), world, dims=combo, **opts)
-                pol.explore = float(p.get('explore', 0.0))
+                pol.explore, pol.revisit = float(p.get('explore', 0.0)), str(p.get('revisit', 'same'))
                 s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=combo, **select)
                 tried.append({'dims': list(combo), **s.summary()})
                 if best is None or tried[-1]['mean_steps'] < best[0]:
@@ -322,7 +326,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         selections[name] = {'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
         pol = plan(m.experience(), world, dims=best[1], **opts)
-        pol.explore = float(p.get('explore', 0.0))
+        pol.explore, pol.revisit = float(p.get('explore', 0.0)), str(p.get('revisit', 'same'))
         s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], starts=starts,
                               **common)
         add(f'{method} best subset {[i + 1 for i in best[1]]} {proto} ({name})', method, best[1], s, model=name,

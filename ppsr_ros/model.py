@@ -25,7 +25,7 @@ from ppsr_ros import __version__
 from ppsr_ros.errors import DAMAGED_NPZ, ModelError, one_line
 from ppsr_ros.features import KernelFeatures
 from ppsr_ros.learning import BeliefFilter, SpectralPSR
-from ppsr_ros.planning import Policy, Transitions
+from ppsr_ros.planning import REVISITS, Policy, Transitions
 
 __all__ = ['FORMAT', 'FORMAT_VERSION', 'PsrModel', 'load_model']
 
@@ -316,6 +316,8 @@ def _validate_meta(path: Path, meta: dict[str, Any]) -> None:
         raise ModelError(f'{path}: policy gamma {policy["gamma"]!r:.40} is not in (0, 1)')
     if 'explore' in policy and (not _is_number(policy['explore']) or not 0.0 <= policy['explore'] < 1.0):
         raise ModelError(f'{path}: policy explore {policy["explore"]!r:.40} is not a probability in [0, 1)')
+    if 'revisit' in policy and policy['revisit'] not in REVISITS:
+        raise ModelError(f'{path}: policy revisit {policy["revisit"]!r:.40} is not one of {", ".join(REVISITS)}')
     for key in ('tolerance', 'residual'):
         if not _is_number(policy[key]) or policy[key] < 0:
             raise ModelError(f'{path}: policy {key} {policy[key]!r:.40} is not a finite number >= 0')

@@ -22,6 +22,14 @@ not fix the pose (a window of the last images is a finite memory, not the pose) 
 policy can loop forever where a stochastic one escapes (Singh, Jaakkola and Jordan 1994, *Learning
 without state-estimation in partially observable Markovian decision processes*); the ``best``
 protocol chooses ``explore`` on selection starts, the paper's planner is greedy.
+
+A policy may also remember where it has been (``revisit='next'``): at a state the episode has
+already been in (the same state bit for bit), the step takes the best-valued allowed action not yet
+taken there in this episode (the first of equal values), and once every allowed action has been
+taken there, as on a first visit. The caller keeps the memory (:class:`Visits`, one per run of
+episodes). In a noise-free world a greedy policy on a finite-memory state fails almost only by exact
+loops (``results/evaluation/NOTES.md``, item 7); this rule leaves each loop without a random draw.
+Where observations are noisy a state never repeats exactly and the rule never acts.
 """
 
 from __future__ import annotations
@@ -37,12 +45,14 @@ from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
 from sim_nodes.streams import counter_integers, counter_uniform, counter_word, stream_key
 
-__all__ = ['LOOKUP', 'Policy', 'Transitions', 'value_iteration']
+__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
 LOOKUP = 'knn-merged-repeats-index-ties'
 #: salts of the exploration streams: whether a step explores, and which allowed action it takes
 EXPLORE_SALTS = (23_456, 34_567)
+#: what a step does at a state its episode has been in: as anywhere (``same``), or the next untried action
+REVISITS = ('same', 'next')
 
 FloatArray = NDArray[np.float64]
 
@@ -65,6 +75,45 @@ class Transitions:
 def _explore_keys(seed: int) -> tuple[np.uint64, np.uint64]:
     """The exploration streams' keys of a seed (kept: deriving them costs more than a live step's look-up)."""
     return stream_key(seed, EXPLORE_SALTS[0]), stream_key(seed, EXPLORE_SALTS[1])
+
+
+class Visits:
+    """The allowed actions each episode has taken at each state it has been in (for ``revisit='next'``).
+
+    Keyed by episode id and the state's bytes (float64): the live runtime (one row) and the evaluation
+    (a batch) see bit-for-bit the same states, so they remember alike. ``revisits`` counts the steps
+    that met a state their episode had been in.
+    """
+
+    def __init__(self) -> None:
+        self._taken: dict[int, dict[bytes, int]] = {}
+        self.revisits = 0
+
+    def forget(self, episodes: NDArray[np.integer] | None = None) -> None:
+        """Drop what the given episodes (all when None) remember."""
+        if episodes is None:
+            self._taken.clear()
+            return
+        for e in np.asarray(episodes).reshape(-1).tolist():
+            self._taken.pop(int(e), None)
+
+    def choose(self, episode: int, state: FloatArray, q: FloatArray, first: int) -> int:
+        """The allowed-action index to take at ``state`` (``q``: the allowed actions' values), where a
+        first visit takes ``first``; the choice is remembered."""
+        seen = self._taken.setdefault(episode, {})
+        key = np.ascontiguousarray(state, np.float64).tobytes()
+        mask = seen.get(key)
+        j = first
+        if mask is None:
+            mask = 0
+        else:
+            self.revisits += 1
+            for a in sorted(range(len(q)), key=lambda i: -float(q[i])):  # stable: the first of equal values
+                if not mask >> a & 1:
+                    j = a
+                    break
+        seen[key] = mask | 1 << j
+        return j
 
 
 class _Lookup:
@@ -147,6 +196,7 @@ class Policy:
     converged: bool
     residual: float
     explore: float = 0.0        # probability of a uniformly random allowed action instead of the greedy one
+    revisit: str = 'same'       # at a state the episode has been in: as anywhere, or the next untried action
     _cache: dict[str, tuple[_Lookup, FloatArray]] = field(default_factory=dict, repr=False)
 
     def _lookup(self, which: str) -> tuple[_Lookup, FloatArray]:
@@ -166,16 +216,19 @@ class Policy:
         return self._q(beliefs, 'all')[0]
 
     def act(self, beliefs: FloatArray, *, seed: int = 0, episodes: NDArray[np.integer] | None = None,
-            step: int = 0) -> tuple[NDArray[np.int64], FloatArray]:
+            step: int = 0, visits: Visits | None = None) -> tuple[NDArray[np.int64], FloatArray]:
         """The actions among the allowed ones, and their values.
 
         Greedy (the first of equal values), except that with ``episodes`` given and ``explore`` > 0 each
         row takes, with probability ``explore``, a uniformly random allowed action instead. The draws
         are functions of ``(seed, episode, step)`` alone (:mod:`sim_nodes.streams`): the live runtime
-        (one row, the run's episode count) and the evaluation (its episode ids) draw alike.
+        (one row, the run's episode count) and the evaluation (its episode ids) draw alike. With
+        ``revisit='next'``, ``episodes`` and ``visits`` given, a row at a state its episode has been in
+        takes the best allowed action not yet taken there instead (:class:`Visits`).
         """
         q, best = self._q(beliefs, 'allowed')
         ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
+        remember = visits is not None and ids is not None and self.revisit == 'next'
         if len(q) == 1 and (ids is None or len(ids) == 1):
             # the live step: the same draws and choice in Python scalars (numpy's per-call cost was a third
             # of the look-up around the search: benchmarks/live_options.py)
@@ -184,6 +237,8 @@ class Policy:
                 coin_key, pick_key = _explore_keys(int(seed))
                 if counter_word(coin_key, ids[0], step) * 2.0**-53 < self.explore:
                     j = int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))
+            if remember:
+                j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q[0], j)  # type: ignore[union-attr]
             return np.array([self.allowed[j]], np.int64), np.array([q[0, j]])
         if self.explore > 0.0 and ids is not None:
             steps = np.full(len(ids), int(step), np.int64)
@@ -191,11 +246,19 @@ class Policy:
             coin = counter_uniform(coin_key, ids, steps)
             pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
+        if remember:
+            rows = np.asarray(beliefs, np.float64).reshape(len(q), -1)
+            best = np.array([visits.choose(e, rows[i], q[i], j)  # type: ignore[union-attr]
+                             for i, (e, j) in enumerate(zip(ids.tolist(), best.tolist(), strict=True))], np.intp)  # type: ignore[union-attr]
         return self.allowed[best], q[np.arange(len(q)), best]
 
-    def with_explore(self, explore: float) -> Policy:
-        """A copy acting with exploration probability ``explore``: the same points and values, the look-up shared."""
-        return dataclasses.replace(self, explore=float(explore), _cache=self._cache)
+    def with_explore(self, explore: float, revisit: str | None = None) -> Policy:
+        """A copy acting with exploration probability ``explore`` (and ``revisit`` when given): the same points
+        and values, the look-up shared."""
+        if revisit is not None and revisit not in REVISITS:
+            raise ValueError(f'revisit {revisit!r}: expected one of {", ".join(REVISITS)}')
+        return dataclasses.replace(self, explore=float(explore), revisit=self.revisit if revisit is None else revisit,
+                                   _cache=self._cache)
 
     def require_converged(self) -> None:
         """Refuse a policy whose value iteration did not reach its tolerance.
@@ -211,7 +274,8 @@ class Policy:
         """The scalar settings and the convergence record (for the model file)."""
         return {'n_actions': self.n_actions, 'neighbours': self.neighbours, 'gamma': self.gamma,
                 'tolerance': self.tolerance, 'iterations': self.iterations, 'converged': self.converged,
-                'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP, 'explore': self.explore}
+                'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP, 'explore': self.explore,
+                'revisit': self.revisit}
 
     @classmethod
     def from_parts(cls, experience: Transitions, backed_up: FloatArray, scale: FloatArray,
@@ -221,6 +285,8 @@ class Policy:
         Raises:
             ModelError: when its values were computed with another look-up rule (an older planner).
         """
+        if meta.get('revisit', 'same') not in REVISITS:
+            raise ModelError(f'the policy revisit {meta.get("revisit")!r:.40} is not one of {", ".join(REVISITS)}')
         if meta.get('lookup') != LOOKUP:
             raise ModelError(f'the policy was planned with look-up {meta.get("lookup", "plain knn")!r}, this code '
                              f'uses {LOOKUP!r}: train the model again')
@@ -229,7 +295,8 @@ class Policy:
                    np.asarray(meta['allowed'], np.int64), int(meta['n_actions']),  # type: ignore[arg-type]
                    int(meta['neighbours']), float(meta['gamma']), float(meta['tolerance']),  # type: ignore[arg-type]
                    int(meta['iterations']), bool(meta['converged']), float(meta['residual']),  # type: ignore[arg-type]
-                   float(meta.get('explore', 0.0)))  # type: ignore[arg-type]  # files before it: greedy
+                   float(meta.get('explore', 0.0)),  # type: ignore[arg-type]  # files before it: greedy
+                   str(meta.get('revisit', 'same')))  # files before it: no memory
 
 
 def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[int] | None = None,

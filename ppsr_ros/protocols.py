@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from ppsr_ros.evaluation import evaluate_agent, simulate_traces
 from ppsr_ros.learning import BeliefFilter, label_vectors
 from ppsr_ros.partitions import TraceSource, sample_traces
-from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.planning import REVISITS, Policy, Transitions, value_iteration
 from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
@@ -142,6 +142,7 @@ class BestSettings:
     neighbours: tuple[int, ...] = (4, 10)
     gammas: tuple[float, ...] = (0.9, 0.95)
     explores: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
+    revisits: tuple[str, ...] = REVISITS  # chosen with explore: at a revisited state, as anywhere or the next action
     grow: bool = True  # a grid (two values or more) whose best is its last grows past it, up to the caps below
     max_neighbours: int = 40
     max_gamma: float = 0.99
@@ -165,7 +166,7 @@ class BestSettings:
         """The selection's settings as JSON (kept in a planned model's record)."""
         return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
                 'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
-                'max_explore': self.max_explore, 'state_search': self.state_search}
+                'max_explore': self.max_explore, 'state_search': self.state_search, 'revisits': list(self.revisits)}
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -205,7 +206,7 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
     memo: dict[tuple[bool, tuple[tuple[str, Any], ...]], float] = {}
 
     def measured(c: dict[str, Any], screen: bool) -> float:
-        c = dict(c, explore=c.get('explore', cfg.explores[0]))
+        c = dict(c, explore=c.get('explore', cfg.explores[0]), revisit=c.get('revisit', cfg.revisits[0]))
         key = (screen, tuple(sorted(c.items())))
         if key not in memo:
             memo[key] = run(points(c, screen), c)
@@ -225,7 +226,8 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
         if chosen is None or best < value:
             chosen, value = gridded, best
     assert chosen is not None, 'no candidates'
-    chosen, tried3 = _grid(chosen, {'explore': cfg.explores}, lambda c: measured(c, False), cfg, report)
+    chosen, tried3 = _grid(chosen, {'revisit': cfg.revisits, 'explore': cfg.explores}, lambda c: measured(c, False),
+                           cfg, report)
     return chosen, tried + tried3
 
 
@@ -243,6 +245,10 @@ def _best(tried: list[dict[str, Any]]) -> dict[str, Any]:
     """The candidate of fewest mean steps (the first of equals), without its figure."""
     best = min(tried, key=lambda r: r['mean_steps'])
     return {k: v for k, v in best.items() if k != 'mean_steps'}
+
+
+#: the axes of a grid that grow past their last value (:meth:`BestSettings.grown`); the others are fixed choices
+_GROWING = ('neighbours', 'gamma', 'explore')
 
 
 def _grid(base: dict[str, Any], axes: dict[str, Sequence[float]], run: Callable[[dict[str, Any]], float],
@@ -263,7 +269,8 @@ def _grid(base: dict[str, Any], axes: dict[str, Sequence[float]], run: Callable[
         best = _best(tried)
         grew = False
         for name, values in grids.items():
-            nxt = cfg.grown(name, values) if cfg.grow and len(values) > 1 and best[name] == values[-1] else None
+            grows = name in _GROWING and cfg.grow and len(values) > 1 and best[name] == values[-1]
+            nxt = cfg.grown(name, values) if grows else None
             if nxt is not None:
                 values.append(nxt)
                 grew = True
@@ -278,7 +285,7 @@ def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transiti
     key = (id(experience), c['neighbours'], c['gamma'])
     if key not in planned:
         planned[key] = plan(experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
-    return planned[key].with_explore(c.get('explore', 0.0))
+    return planned[key].with_explore(c.get('explore', 0.0), c.get('revisit', 'same'))
 
 
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
@@ -359,7 +366,8 @@ _ORACLE_CODE = ('ppsr_ros/protocols.py', 'ppsr_ros/planning.py', 'ppsr_ros/evalu
                 'ppsr_ros/learning.py', 'ppsr_ros/_kernels.py', 'ppsr_ros/states.py', 'sim_nodes/room.py',
                 'sim_nodes/pen.py', 'sim_nodes/streams.py')
 _POLICY_ARRAYS = ('points', 'actions', 'backed_up', 'scale', 'allowed')
-_POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual', 'explore')
+_POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual', 'explore',
+                   'revisit')
 
 
 def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: int, steps: int,
@@ -426,4 +434,4 @@ def _kept_policy(arrays: dict[str, NDArray], scalars: dict[str, Any]) -> Policy:
                   n_actions=n_actions, neighbours=int(scalars['neighbours']), gamma=float(scalars['gamma']),
                   tolerance=float(scalars['tolerance']), iterations=int(scalars['iterations']),
                   converged=bool(scalars['converged']), residual=float(scalars['residual']),
-                  explore=float(scalars['explore']))
+                  explore=float(scalars['explore']), revisit=REVISITS[REVISITS.index(scalars.get('revisit', 'same'))])

@@ -62,6 +62,7 @@ from ppsr_ros.node_util import (
     run_node,
     stamp_ns,
 )
+from ppsr_ros.planning import Visits
 from ppsr_ros.qos import RELIABLE, SENSOR
 from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
@@ -148,6 +149,7 @@ class RuntimeNode(LifecycleNode):
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._reset_episode_state()
+        self._visits = Visits()   # the states this episode has been in, for a policy with revisit 'next' (worker only)
         # (hand-off to the worker, filter + look-up, building and publishing the action, preparing the next
         # state once the action is out) in seconds, for the stop report
         self._timing: collections.deque[tuple[float, float, float, float]] = collections.deque(maxlen=10000)
@@ -454,6 +456,7 @@ class RuntimeNode(LifecycleNode):
         resets = self.filter.resets
         if step == 0:
             tracker.start(obs[None, :])
+            self._visits.forget()  # a new episode remembers nothing
         else:
             tracker.step(np.array([self._last_action]), obs[None, :])
         state = tracker.states()
@@ -468,7 +471,8 @@ class RuntimeNode(LifecycleNode):
             if goal or step >= self.max_steps:
                 self._finish_episode()
                 return
-            action, value = self.policy.act(state, seed=self.seed, episodes=np.array([self.done_episodes]), step=step)
+            action, value = self.policy.act(state, seed=self.seed, episodes=np.array([self.done_episodes]), step=step,
+                                            visits=self._visits)
             decided = time.perf_counter()
             decision = (episode, step, int(action[0]), float(value[0]) if ok else float('nan'), state[0])
             published = self._emit(*decision) if self._active else None
@@ -510,7 +514,8 @@ class RuntimeNode(LifecycleNode):
         """Counts for the log when the node stops, and for ``/diagnostics`` while it runs."""
         out: dict[str, Any] = {'lifecycle': lifecycle_label(self), 'episodes': self.done_episodes,
                                'actions': self.actions_sent, 'rejected': dict(self.rejected),
-                               'diverged': self.diverged, 'resent': self.resent, 'timed_out': self.timed_out}
+                               'diverged': self.diverged, 'resent': self.resent, 'timed_out': self.timed_out,
+                               'revisits': self._visits.revisits}
         filt = self.filter
         if filt is not None:
             out['filter_resets'] = filt.resets

@@ -37,6 +37,7 @@ from paired_cells import interval  # noqa: E402  (this folder: the bootstrap bot
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import PsrModel, load_model  # noqa: E402
+from ppsr_ros.planning import REVISITS  # noqa: E402
 from ppsr_ros.protocols import STATE_SEARCHES, BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
@@ -93,10 +94,11 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings, learned: PsrMode
     if proto == 'paper':
         return True
     sel = p.get('selection') or {}
-    settings = sel.get('settings')  # none: an older selection; no state_search: planned before it, on the screen
+    # none: an older selection; no state_search: planned before it, on the screen; no revisits: without memory
+    settings = sel.get('settings')
     return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
         and sel.get('screen') == best.screen and settings is not None \
-        and {'state_search': 'screen', **settings} == best.record()
+        and {'state_search': 'screen', 'revisits': ['same'], **settings} == best.record()
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
@@ -121,7 +123,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
         for proto in args.protocols:
             t = time.monotonic()
             best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes,
-                                state_search=args.state_search)
+                                state_search=args.state_search, revisits=tuple(args.revisits))
             name = f'{method}_{proto}_seed{seed}'
             planned = out_dir / 'models' / f'{task}_{name}.npz'
             if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best, learned):
@@ -164,6 +166,9 @@ def main() -> None:
     parser.add_argument('--state-search', choices=STATE_SEARCHES, default=BestSettings.state_search,
                         help="best: the state kind chosen on the screen, or after each state's k x gamma grid "
                              f'({BestSettings.state_search})')
+    parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=list(BestSettings.revisits),
+                        help='best: what a step may do at a state its episode has been in, chosen with the explore '
+                             f'({" ".join(BestSettings.revisits)}; "same" alone: no memory, as before 2026-12-20)')
     parser.add_argument('--reuse-models', action='store_true',
                         help='load the models kept in <out>/models/ (learned; planned with the same protocol and '
                              'budget) instead of making them again')
@@ -270,11 +275,12 @@ def summarise(folder: Path = OUT) -> None:
             if a['method'] in ('ppsr', 'spectral'):
                 settings = ', '.join(str(x) for x in dict.fromkeys(  # distinct, in the order of the seeds
                     (r['agents'][i]['state'], r['agents'][i]['rewards'], r['agents'][i]['neighbours'],
-                     r['agents'][i]['gamma'], r['agents'][i].get('explore', 0.0)) for r in runs))
+                     r['agents'][i]['gamma'], r['agents'][i].get('explore', 0.0)) + _memory(r['agents'][i])
+                    for r in runs))
             elif a['method'] == 'oracle':
                 settings = ', '.join(str(x) for x in dict.fromkeys(
                     (r['agents'][i]['rewards'], r['agents'][i]['neighbours'], r['agents'][i]['gamma'],
-                     r['agents'][i].get('explore', 0.0)) for r in runs))
+                     r['agents'][i].get('explore', 0.0)) + _memory(r['agents'][i]) for r in runs))
             name = a['name'].split(' (')[0] if a['method'] not in ('oracle', 'optimal') else a['name']
             if a['method'] == 'optimal':
                 low = np.mean([r['agents'][i]['lower_bound_mean_steps'] for r in runs])
@@ -326,6 +332,11 @@ def summarise(folder: Path = OUT) -> None:
         lines += [f'![{task}]({figure.name})', '']
     (folder / 'README.md').write_text('\n'.join(lines) + '\n')
     print(f'wrote {folder / "README.md"}')
+
+
+def _memory(agent: dict) -> tuple[str, ...]:
+    """``('revisit next',)`` for an agent that remembers its states, else nothing (the cells before it had none)."""
+    return (f'revisit {agent["revisit"]}',) if agent.get('revisit', 'same') != 'same' else ()
 
 
 def _made_by(runs: list[dict]) -> str:

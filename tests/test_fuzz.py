@@ -268,7 +268,7 @@ def test_a_model_whose_array_header_or_member_flags_are_damaged_is_refused(capsy
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
                 ('bandwidths', 'history'), ('bandwidths', 'observation'), ('policy', 'neighbours'),
                 ('policy', 'gamma'), ('policy', 'allowed'), ('policy', 'n_actions'), ('policy', 'state'),
-                ('policy', 'converged'), ('policy', 'tolerance'), ('policy', 'explore')]
+                ('policy', 'converged'), ('policy', 'tolerance'), ('policy', 'explore'), ('policy', 'revisit')]
 
 
 @FUZZ

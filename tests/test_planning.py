@@ -14,7 +14,7 @@ import pytest
 from ppsr_ros.errors import ModelError
 from ppsr_ros.evaluation import evaluate_agent, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
-from ppsr_ros.planning import Policy, Transitions, value_iteration
+from ppsr_ros.planning import Policy, Transitions, Visits, value_iteration
 from ppsr_ros.protocols import oracle_experience, plan
 
 GAMMA = 0.9
@@ -120,6 +120,91 @@ def test_exploration_is_a_function_of_seed_episode_and_step_alone() -> None:
                                          np.zeros(len(policy.actions), bool)),
                              policy.backed_up, policy.scale, older).explore == 0.0
 
+
+def _two_state_policy(revisit: str = 'next') -> Policy:
+    """Three allowed actions at two states (k = 1): Q(0) = (1, 3, 2), Q(1) = (5, 5, 0)."""
+    points = np.array([[0.0]] * 3 + [[1.0]] * 3)
+    actions = np.array([0, 1, 2, 0, 1, 2])
+    backed_up = np.array([1.0, 3.0, 2.0, 5.0, 5.0, 0.0])
+    return Policy(points, actions, backed_up, np.ones(1), np.arange(3), 3, 1, 0.9, 1e-3, 1, True, 0.0,
+                  revisit=revisit)
+
+
+def test_a_revisited_state_takes_the_best_action_not_yet_taken_there() -> None:
+    """``revisit='next'``: at a state its episode has been in, a step takes the best-valued allowed action not
+    yet taken there (the first of equal values); once all have been taken, as on a first visit. Each
+    episode remembers alone; without the memory, or with ``revisit='same'``, every visit is a first."""
+    policy = _two_state_policy()
+    visits = Visits()
+
+    def act(x: float, episode: int, memory: Visits | None = visits, p: Policy = policy) -> int:
+        return int(p.act(np.array([[x]]), episodes=np.array([episode]), step=0, visits=memory)[0][0])
+
+    assert [act(0.0, 7) for _ in range(5)] == [1, 2, 0, 1, 1]   # by value 3, 2, 1; then greedy again
+    assert visits.revisits == 4
+    assert act(0.0, 8) == 1                                      # another episode: a first visit
+    assert [act(1.0, 7) for _ in range(3)] == [0, 1, 2]          # equal values: the lower action first
+    visits.forget([7])
+    assert act(0.0, 7) == 1 and act(0.0, 8) == 2                 # forgotten; the other episode remembers
+    assert [act(0.0, 9, None) for _ in range(3)] == [1, 1, 1]    # no memory given: greedy
+    same = _two_state_policy('same')
+    assert [act(0.0, 9, p=same) for _ in range(3)] == [1, 1, 1]
+    # the value returned is the one of the action taken
+    assert policy.act(np.array([[0.0]]), episodes=np.array([9]), step=0, visits=visits)[1][0] == 3.0
+    assert policy.act(np.array([[0.0]]), episodes=np.array([9]), step=0, visits=visits)[1][0] == 2.0
+
+
+def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one() -> None:
+    """The evaluation (a batch of episodes) and the live runtime (one row a call) remember alike."""
+    policy = _two_state_policy()
+    rng = np.random.default_rng(5)
+    walk = rng.integers(0, 2, size=(12, 20)).astype(float)  # 12 episodes' states over 20 steps
+    ids = np.arange(12) + 40
+    batch, single = Visits(), Visits()
+    for t in range(20):
+        together = policy.act(walk[:, t:t + 1], seed=1, episodes=ids, step=t, visits=batch)[0]
+        apart = [int(policy.act(walk[i:i + 1, t:t + 1], seed=1, episodes=ids[i:i + 1], step=t, visits=single)[0][0])
+                 for i in range(12)]
+        assert together.tolist() == apart, t
+    assert batch.revisits == single.revisits > 100
+
+
+def test_the_revisit_rule_round_trips_and_an_unknown_one_is_refused() -> None:
+    policy = _two_state_policy()
+    parts = (Transitions(policy.points, policy.actions, policy.backed_up, policy.points, np.zeros(6, bool)),
+             policy.backed_up, policy.scale)
+    assert Policy.from_parts(*parts, policy.meta()).revisit == 'next'
+    older = {k: v for k, v in policy.meta().items() if k != 'revisit'}  # a file from before: no memory
+    assert Policy.from_parts(*parts, older).revisit == 'same'
+    with pytest.raises(ModelError, match="revisit 'sometimes'"):
+        Policy.from_parts(*parts, dict(policy.meta(), revisit='sometimes'))
+    with pytest.raises(ValueError, match="revisit 'sometimes': expected one of same, next"):
+        policy.with_explore(0.0, 'sometimes')
+    copy = policy.with_explore(0.1, 'same')
+    assert (copy.explore, copy.revisit, policy.revisit) == (0.1, 'same', 'next') and copy._cache is policy._cache
+
+
+def test_the_revisit_rule_is_chosen_with_the_exploration() -> None:
+    """The last stage crosses the revisit rules with the exploration grid; only the exploration grows (for
+    both rules), and of equal figures the first (no memory) is kept."""
+    from ppsr_ros import protocols
+
+    cfg = protocols.BestSettings()
+    scores = {'tie': lambda r, e: abs(e - 0.1),
+              'next wins': lambda r, e: abs(e - 0.1) if r == 'same' else e - 1.0,
+              'next grows': lambda r, e: abs(e - 0.1) if r == 'same' else -e}
+    for case, want, runs in (('tie', ('same', 0.1), 8), ('next wins', ('next', 0.0), 8),
+                             ('next grows', ('next', 0.5), 14)):
+        tried: list[tuple[str, float]] = []
+
+        def run(c: dict, tried: list = tried, score=scores[case]) -> float:  # noqa: ANN001
+            tried.append((c['revisit'], c['explore']))
+            return score(c['revisit'], c['explore'])
+
+        best, _ = protocols._grid({}, {'revisit': cfg.revisits, 'explore': cfg.explores}, run, cfg, lambda _: None)
+        assert (best['revisit'], best['explore']) == want, case
+        assert len(tried) == len(set(tried)) == runs, case
+        assert {r for r, _ in tried} == {'same', 'next'}
 
 def test_unconverged_policy_is_refused() -> None:
     policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9, max_iter=3)

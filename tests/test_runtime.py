@@ -17,10 +17,12 @@ MAX_STEPS = 25
 
 
 def _exploring(path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The model acting with exploration (a random allowed action on a quarter of the steps), so that the
-    live path must draw its exploration as the offline evaluation does, step for step."""
+    """The model acting with exploration (a random allowed action on a quarter of the steps) and with the
+    memory of its states (``revisit='next'``), so that the live path must draw its exploration and remember
+    where it has been as the offline evaluation does, step for step."""
     model = load_model(path)
     model.meta['policy']['explore'] = 0.25
+    model.meta['policy']['revisit'] = 'next'
     return model.save(tmp_path_factory.mktemp('exploring') / f'{path.stem}_exploring.npz')
 
 
@@ -29,11 +31,14 @@ def model_path(small_room_model: Path, tmp_path_factory: pytest.TempPathFactory)
     return _exploring(small_room_model, tmp_path_factory)
 
 
-def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False, forgetful: bool = False
+             ) -> tuple[np.ndarray, np.ndarray]:
     model = load_model(model_path)
     policy = model.policy()
     if greedy:
         policy.explore = 0.0
+    if forgetful:
+        policy.revisit = 'same'
     stats, actions = evaluate_agent('belief', world='room', layout='paper', episodes=len(starts), seed=0,
                                     max_steps=MAX_STEPS, policy=policy, tracker=model.make_tracker(),
                                     record_actions=True, starts=starts)
@@ -84,6 +89,7 @@ def _live_equals_offline(model_path: Path, executor, processes, ns: str) -> None
     starts = _choose_starts(model_path)
     offline, success = _offline(model_path, starts)
     assert not np.array_equal(offline, _offline(model_path, starts, greedy=True)[0])  # some steps explored
+    assert not np.array_equal(offline, _offline(model_path, starts, forgetful=True)[0])  # some met a state again
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
     await_labels(executor, probe, ns, got['gt'])

@@ -172,14 +172,17 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
     assert p['rewards'] in ('paper', 'scaled') and p['neighbours'] == 4 and p['gamma'] == 0.9
     # 3 state kinds x 2 reward schemes on the screening share, then the fixed k and gamma on all points,
-    # then 4 exploration probabilities (the first, 0, is the previous run: measured once)
+    # then 4 exploration probabilities with each revisit rule (the first, 0 without memory, is the previous
+    # run: measured once)
     tried = p['selection']['tried']
-    assert len(tried) == 11
-    assert [t.get('points') for t in tried] == ['screen'] * 6 + [None] * 5
-    assert [t['explore'] for t in tried[7:]] == [0.0, 0.05, 0.1, 0.2]
+    assert len(tried) == 15
+    assert [t.get('points') for t in tried] == ['screen'] * 6 + [None] * 9
+    assert [(t['revisit'], t['explore']) for t in tried[7:]] == [(r, e) for r in ('same', 'next')
+                                                                  for e in (0.0, 0.05, 0.1, 0.2)]
     assert tried[7]['mean_steps'] == tried[6]['mean_steps']
-    assert p['explore'] == min(tried[7:], key=lambda t: t['mean_steps'])['explore']
-    assert model.policy().explore == p['explore']
+    chosen = min(tried[7:], key=lambda t: t['mean_steps'])
+    assert (p['explore'], p['revisit']) == (chosen['explore'], chosen['revisit'])
+    assert (model.policy().explore, model.policy().revisit) == (p['explore'], p['revisit'])
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
     assert p['selection']['settings']['state_search'] == 'screen'
@@ -188,7 +191,7 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
-                 '--gamma', '0.9')
+                 '--gamma', '0.9', '--revisit', 'same')
     assert each.returncode == 0, each.stderr
     q = load_model(tmp_path / 'each.npz').meta['policy']
     tried = q['selection']['tried']
@@ -197,8 +200,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     grids = {t['state']: t['mean_steps'] for t in tried[:9] if t.get('points') is None}
     assert len(grids) == 3 and q['state'] == min(grids, key=grids.get)
     assert {t['state'] for t in tried[9:]} == {q['state']}
-    assert [t['explore'] for t in tried[9:]] == [0.0, 0.05, 0.1, 0.2]
-    for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous')):
+    assert [(t['revisit'], t['explore']) for t in tried[9:]] == [('same', e) for e in (0.0, 0.05, 0.1, 0.2)]
+    assert q['revisit'] == 'same'  # fixed on the command line: one value
+    for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous'), ('revisit', 'sometimes')):
         def edit(meta: dict, key: str = key, bad: str = bad) -> None:
             meta['policy'][key] = bad
             meta.pop('model_id', None)
@@ -216,9 +220,10 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
             load_model(dst)
     # the paper protocol fixes its own settings: a best-protocol setting beside it is refused
     paper = _ppsr('train', str(ROOM), '--method', 'ppsr', '--out', str(tmp_path / 'paper'), '--protocol', 'paper',
-                  '--explore', '0.1', '--quiet')
+                  '--explore', '0.1', '--revisit', 'next', '--quiet')
     assert paper.returncode == 2 and paper.stderr.count('\n') == 1, paper.stderr
-    assert '--explore: settings of the best protocol' in paper.stderr and not (tmp_path / 'paper.npz').exists()
+    assert '--explore, --revisit: settings of the best protocol' in paper.stderr
+    assert not (tmp_path / 'paper.npz').exists()
 
 
 def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, Path], tmp_path: Path) -> None:

@@ -71,7 +71,7 @@ def _model_info(path: Path) -> int:
         p = m['policy']
         print(f'policy:    {p.get("protocol", "paper")} protocol, state {p.get("state", "recursive")}, rewards '
               f'{p.get("rewards", "paper")}, k {p["neighbours"]}, gamma {p["gamma"]}, '
-              f'explore {p.get("explore", 0.0):g}, '
+              f'explore {p.get("explore", 0.0):g}, revisit {p.get("revisit", "same")}, '
               f'{len(a["plan_actions"])} belief-point transitions')
     print(f'created:   {m["created"]}, training took {t["seconds"]:.1f} s')
     return 0

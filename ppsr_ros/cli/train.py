@@ -71,6 +71,9 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--explore', type=_number(0.0, 1.0, open_high=True), default=None,
                        help='probability of a random allowed action instead of the greedy one (paper 0; best: '
                             'chosen from 0, 0.05, 0.1, 0.2, grown by 0.1 to 0.5 while the best is the largest)')
+    train.add_argument('--revisit', choices=['same', 'next'], default=None,
+                       help='at a state the episode has already been in: act as anywhere (same) or take the best '
+                            'allowed action not yet taken there (next) (paper same; best: chosen with the explore)')
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
@@ -108,10 +111,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise UsageError(f'--out {out}: is a folder')
     _check_output(out, '--out')
-    fixed = [f'--{name}' for name in ('state', 'rewards', 'explore') if getattr(args, name) is not None]
+    fixed = [f'--{name}' for name in ('state', 'rewards', 'explore', 'revisit') if getattr(args, name) is not None]
     if args.protocol == 'paper' and fixed and not args.no_plan:
         raise UsageError(f'{", ".join(fixed)}: settings of the best protocol; the paper protocol fixes its own '
-                         '(recursive filter, the paper\'s rewards, greedy)')
+                         '(recursive filter, the paper\'s rewards, greedy, no memory)')
     paths = [Path(b) for b in args.bags]
     world = args.world or _detect_world(paths)
     layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
@@ -143,7 +146,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         state = 'converged' if p['converged'] else 'NOT converged'
         print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
               f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
-              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}, explore {p.get("explore", 0.0)}; '
+              f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}, explore {p.get("explore", 0.0)}, '
+              f'revisit {p.get("revisit", "same")}; '
               f'value iteration {state} after '
               f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
     print(f'wrote {written} (model id {model.model_id})')
@@ -172,7 +176,7 @@ def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: s
     k = args.k
     best = BestSettings(select_episodes=args.select_episodes, state_search=args.state_search)
     for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
-                         ('gammas', args.gamma), ('explores', args.explore)):
+                         ('gammas', args.gamma), ('explores', args.explore), ('revisits', args.revisit)):
         if value is not None:
             setattr(best, field, (value,))
     stage_started = time.monotonic()
