@@ -1,7 +1,7 @@
 """How much a `best` cell depends on the noise of its ε choice: ε chosen again on more selection starts (no rclpy).
 
     python scripts/explore_selection.py CELLS MODELS [--tasks paper swapped] [--seeds 0 1 2]
-        [--methods ppsr spectral] [--select-episodes 2000] [--out FILE.json]
+        [--methods ppsr spectral] [--select-episodes 2000] [--revisits same [next]] [--out FILE.json]
 
 The `best` protocol chooses its exploration probability ε last, on the same 500 selection starts
 (seed 1000 + training seed) as the rest, and ε needs no new plan (it only changes how the policy
@@ -14,6 +14,11 @@ to the optimum beside the cell's, and the paired difference over the same starts
 bootstrap interval (then pooled over the seeds, starts resampled within each seed). The cells
 themselves are not changed. Prints one line per model and a Markdown table; ``--out`` writes the
 records as JSON.
+
+``--revisits same next`` crosses the grid with the revisit rules, as the ``best`` protocol's last stage
+does since 2026-12-20 (:mod:`ppsr_ros.planning`: at a state its episode has been in, the best allowed
+action not yet taken there); with ``--select-episodes 500`` that is the protocol's own last stage on the
+cell's plan (``results/evaluation/revisit/``). The cells were made without memory (``same``).
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from paired_cells import interval, read_cell  # noqa: E402
 from ppsr_ros.errors import ModelError  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
+from ppsr_ros.planning import REVISITS  # noqa: E402
 from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
 
 
@@ -42,8 +48,10 @@ def _cell(cells: Path, task: str, seed: int) -> dict:
     return read_cell(cells / f'{task}_seed{seed}.json', 'explore_selection')
 
 
-def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int) -> dict:
-    """One model's ε chosen again, and (when it changes) the new ε on the cell's reported starts."""
+def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int,
+             revisits: tuple[str, ...] = ('same',)) -> dict:
+    """One model's ε (and revisit rule) chosen again, and (when it changes) the new choice on the cell's
+    reported starts."""
     name = f'{method}_best_seed{seed}'
     rows = {a.get('model'): a for a in cell['agents']}
     if name not in rows or 'steps' not in rows[name]:
@@ -55,32 +63,43 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     except (OSError, ValueError, ModelError) as exc:
         raise SystemExit(f'explore_selection: {exc}') from None
     policy = model.policy()
-    if policy.explore != row['explore'] or policy.neighbours != row['neighbours']:
+    if (policy.explore, policy.neighbours, policy.revisit) != (row['explore'], row['neighbours'],
+                                                                row.get('revisit', 'same')):
         raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε {policy.explore}, k '
-                         f'{policy.neighbours} against ε {row["explore"]}, k {row["neighbours"]})')
+                         f'{policy.neighbours}, revisit {policy.revisit} against ε {row["explore"]}, k '
+                         f'{row["neighbours"]}, revisit {row.get("revisit", "same")})')
     grid = cell['selection'][name]['settings']
-    cfg = BestSettings(explores=tuple(grid['explores']), grow=grid['grow'], max_explore=grid['max_explore'])
+    cfg = BestSettings(explores=tuple(grid['explores']), grow=grid['grow'], max_explore=grid['max_explore'],
+                       revisits=tuple(revisits))
     place = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'])
 
+    def acting(c: dict):  # noqa: ANN202
+        return policy.with_explore(c['explore'], c['revisit'])
+
     def run(c: dict) -> float:
-        stats, _ = evaluate_agent('belief', policy=policy.with_explore(c['explore']), tracker=model.make_tracker(),
+        stats, _ = evaluate_agent('belief', policy=acting(c), tracker=model.make_tracker(),
                                   episodes=select_episodes, seed=SELECT_SEED + seed, **place)
         return float(stats.steps.mean())
 
-    chosen, tried = _grid({}, {'explore': list(cfg.explores)}, run, cfg, lambda _: None)
+    chosen, tried = _grid({}, {'revisit': list(cfg.revisits), 'explore': list(cfg.explores)}, run, cfg,
+                          lambda _: None)
+    before_revisit = row.get('revisit', 'same')
     out = {'task': cell['task'], 'seed': seed, 'model': name, 'model_id': model.meta.get('model_id'),
            'selection': {'seed': SELECT_SEED + seed, 'episodes': select_episodes,
-                         'tried': [{'explore': t['explore'], 'mean_steps': t['mean_steps']} for t in tried]},
+                         'tried': [{'explore': t['explore'], 'mean_steps': t['mean_steps']}
+                                   | ({'revisit': t['revisit']} if len(revisits) > 1 else {}) for t in tried]},
            'explore_before': row['explore'], 'explore_after': chosen['explore']}
+    if len(revisits) > 1:
+        out.update(revisit_before=before_revisit, revisit_after=chosen['revisit'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
     out['reported_before'] = {'mean_steps': row['mean_steps'], 'success_rate': row['success_rate'],
                               'ratio_to_optimal': row['ratio_to_optimal']}
-    if chosen['explore'] == row['explore']:
+    if chosen['explore'] == row['explore'] and chosen['revisit'] == before_revisit:
         out['reported_after'], after = out['reported_before'], before
     else:
-        stats, _ = evaluate_agent('belief', policy=policy.with_explore(chosen['explore']),
-                                  tracker=model.make_tracker(), episodes=cell['episodes'], seed=cell['seed'], **place)
+        stats, _ = evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(),
+                                  episodes=cell['episodes'], seed=cell['seed'], **place)
         after = stats.steps
         out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
                                  'ratio_to_optimal': float(after[:len(opt)].mean() / opt.mean())}
@@ -97,6 +116,8 @@ def main() -> int:
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--methods', nargs='+', default=['ppsr', 'spectral'])
     parser.add_argument('--select-episodes', type=int, default=2000)
+    parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=['same'],
+                        help='revisit rules crossed with the ε grid (default: same, the cells\' own)')
     parser.add_argument('--out', type=Path, default=None)
     args = parser.parse_args()
     if args.select_episodes < 1:
@@ -108,12 +129,15 @@ def main() -> int:
             for seed in args.seeds:
                 cell = _cell(args.cells, task, seed)
                 rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
-                               args.select_episodes)
+                               args.select_episodes, tuple(dict.fromkeys(args.revisits)))
                 diffs.append(rec.pop('steps_after_minus_before'))
                 records.append(rec)
                 b, a = rec['reported_before'], rec['reported_after']
                 lo_hi = rec['paired_after_minus_before']
-                table.append(f'| {task} | {method} | {seed} | {rec["explore_before"]} → {rec["explore_after"]} | '
+                change = f'{rec["explore_before"]} → {rec["explore_after"]}'
+                if 'revisit_after' in rec:
+                    change += f', revisit {rec["revisit_before"]} → {rec["revisit_after"]}'
+                table.append(f'| {task} | {method} | {seed} | {change} | '
                              f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
                              f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '
                              f'{lo_hi[0]:+.2f} ({lo_hi[1]:+.2f} .. {lo_hi[2]:+.2f}) |')

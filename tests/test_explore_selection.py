@@ -19,12 +19,13 @@ import explore_selection  # noqa: E402
 PLACE = dict(world='room', layout='paper', max_steps=100)
 
 
-def _cell(steps: np.ndarray, explore: float, neighbours: int) -> dict:
+def _cell(steps: np.ndarray, explore: float, neighbours: int, revisit: str) -> dict:
     """A cell as reproduce_paper writes it, reduced to what the script reads (30 reported starts of seed 100)."""
     return {'task': 'paper', 'episodes': len(steps), 'seed': 100, **PLACE,
             'agents': [{'method': 'optimal', 'steps': [20] * 10},
                        {'method': 'ppsr', 'model': 'ppsr_best_seed0', 'steps': steps.tolist(), 'explore': explore,
-                        'neighbours': neighbours, 'mean_steps': float(steps.mean()), 'success_rate': 0.5,
+                        'revisit': revisit, 'neighbours': neighbours, 'mean_steps': float(steps.mean()),
+                        'success_rate': 0.5,
                         'ratio_to_optimal': float(steps[:10].mean() / 20)}],
             'selection': {'ppsr_best_seed0': {'settings': {'explores': [0.0, 0.3], 'grow': False,
                                                            'max_explore': 0.5}}}}
@@ -34,29 +35,32 @@ def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones
     model = load_model(small_room_model)
     policy = model.policy()
 
-    def steps(explore: float, episodes: int, seed: int) -> np.ndarray:
-        stats, _ = evaluate_agent('belief', policy=policy.with_explore(explore), tracker=model.make_tracker(),
+    def steps(explore: float, episodes: int, seed: int, revisit: str = 'same') -> np.ndarray:
+        stats, _ = evaluate_agent('belief', policy=policy.with_explore(explore, revisit), tracker=model.make_tracker(),
                                   episodes=episodes, seed=seed, **PLACE)
         return stats.steps
 
-    reported = steps(policy.explore, 30, 100)
-    rec = explore_selection.reselect(_cell(reported, policy.explore, policy.neighbours), small_room_model, 'ppsr',
-                                     0, select_episodes=40)
-    tried = {t['explore']: t['mean_steps'] for t in rec['selection']['tried']}
-    assert sorted(tried) == [0.0, 0.3]
-    for eps, mean in tried.items():  # the selection seed's starts (1000 + seed), not the reported ones
-        assert mean == pytest.approx(steps(eps, 40, 1000).mean())
-    chosen = min(tried, key=lambda e: (tried[e], e))
-    assert rec['explore_after'] == chosen
-    after = steps(chosen, 30, 100)
-    assert rec['reported_after']['mean_steps'] == pytest.approx(after.mean())
-    assert rec['paired_after_minus_before'][0] == pytest.approx((after - reported).mean())
+    reported = steps(policy.explore, 30, 100, policy.revisit)
+    cell = _cell(reported, policy.explore, policy.neighbours, policy.revisit)
+    for revisits in (('same',), ('same', 'next')):
+        rec = explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=40, revisits=revisits)
+        tried = {(t.get('revisit', 'same'), t['explore']): t['mean_steps'] for t in rec['selection']['tried']}
+        assert sorted(tried) == sorted((r, e) for r in revisits for e in (0.0, 0.3))
+        for (revisit, eps), mean in tried.items():  # the selection seed's starts (1000 + seed), not the reported ones
+            assert mean == pytest.approx(steps(eps, 40, 1000, revisit).mean())
+        chosen = min(tried, key=tried.get)  # the first of equals, in grid order
+        assert (rec.get('revisit_after', 'same'), rec['explore_after']) == chosen
+        after = steps(chosen[1], 30, 100, chosen[0])
+        assert rec['reported_after']['mean_steps'] == pytest.approx(after.mean())
+        assert rec['paired_after_minus_before'][0] == pytest.approx((after - reported).mean())
 
 
 def test_a_model_that_is_not_the_cells_or_missing_is_refused(small_room_model: Path) -> None:
     policy = load_model(small_room_model).policy()
-    cell = _cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours)
-    with pytest.raises(SystemExit, match='is not the cell'):
-        explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
+    other = {'same': 'next', 'next': 'same'}[policy.revisit]
+    for cell in (_cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours, policy.revisit),
+                 _cell(np.full(30, 50), policy.explore, policy.neighbours, other)):
+        with pytest.raises(SystemExit, match='is not the cell'):
+            explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
     with pytest.raises(SystemExit, match='no such model file'):
         explore_selection.reselect(cell, small_room_model.with_name('missing.npz'), 'ppsr', 0, select_episodes=10)
