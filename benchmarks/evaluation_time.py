@@ -10,7 +10,9 @@ which any closed-loop evaluation has to pay.
 With a ``window``-state model a second row says what the fixed summation order costs: the same
 episodes once more with the history kernel's product by BLAS (numpy's matrix product, float64:
 the same state to rounding, but not summed in the order one live row is, so the live path would no
-longer equal a batch row bit for bit), and how many episodes then take any other action.
+longer equal a batch row bit for bit), and how many episodes then take any other action. A third
+row runs the same episodes with the other revisit rule (``same`` / ``next``, :class:`ppsr_ros.planning.Visits`):
+what the memory of the visited states costs (or saves) in time, and in steps.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def main() -> None:
         'stages_s': _stages(stages)}]
     if model.state_kind == 'window':
         rows.append(blas_row(model, common, taken, agent_s, floor_s))
+    rows.append(revisit_row(model, common, stats.steps, agent_s, floor_s))
     write('evaluation_time', rows)
 
 
@@ -126,6 +129,23 @@ def blas_row(model, common: dict, taken: np.ndarray, exact_s: float, floor_s: fl
             'ratio_to_floor': took / floor_s, 'target': '<= 30 s for 10,000 episodes (what the fixed order costs)',
             'command': 'python benchmarks/evaluation_time.py', 'episodes_differing': differ,
             'stages_s': _stages(stages)}
+
+
+def revisit_row(model, common: dict, steps: np.ndarray, own_s: float, floor_s: float) -> dict:  # noqa: ANN001
+    """The same episodes with the other revisit rule: its time, its stages and its mean steps."""
+    policy = model.policy()
+    other = {'same': 'next', 'next': 'same'}[policy.revisit]
+    stages: dict[str, float] = {}
+    t = time.perf_counter()
+    stats, _ = evaluate_agent('belief', policy=policy.with_explore(policy.explore, other),
+                              tracker=model.make_tracker(), timings=stages, **common)
+    took = time.perf_counter() - t
+    return {'figure': f'the same evaluation with revisit {other} (the model\'s: {policy.revisit}, {own_s:.1f} s): '
+                      f'{stats.steps.mean():.2f} mean steps against {steps.mean():.2f}',
+            'unit': 's', 'median': took, 'floor': floor_s, 'floor_what': FLOOR_WHAT,
+            'ratio_to_floor': took / floor_s, 'target': '<= 30 s for 10,000 episodes',
+            'command': 'python benchmarks/evaluation_time.py', 'mean_steps': float(stats.steps.mean()),
+            'mean_steps_own': float(steps.mean()), 'stages_s': _stages(stages)}
 
 
 if __name__ == '__main__':

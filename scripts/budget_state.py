@@ -49,8 +49,9 @@ def run_seed(bag: str, seed: int, basis: int, out_dir: Path) -> dict:
     started = time.monotonic()
     learned = train_model(traces, world='room', method='ppsr', dim=5, seed=seed, layout='paper', protocol=None,
                           sources=[{'bag': bag}], n_basis=basis, history_components=0)  # the raw map, shrunk
-    # the state kind on the screen, as the study was run (the default until 2026-12-20)
-    model = plan_model(learned, traces, protocol='best', seed=seed, best=BestSettings(state_search='screen'))
+    # the state kind on the screen and no memory, as the study was run (the defaults until 2026-12-20)
+    as_run = BestSettings(state_search='screen', revisits=('same',))
+    model = plan_model(learned, traces, protocol='best', seed=seed, best=as_run)
     model.save(out_dir / 'models' / f'paper_ppsr_best_basis{basis}_seed{seed}.npz', overwrite=True)
     planned = time.monotonic() - started
     stats, _ = evaluate_agent('belief', world='room', layout='paper', episodes=reported['episodes'],

@@ -2,6 +2,7 @@
 
     python scripts/explore_selection.py CELLS MODELS [--tasks paper swapped] [--seeds 0 1 2]
         [--methods ppsr spectral] [--select-episodes 2000] [--revisits same [next]] [--out FILE.json]
+        [--cells-out DIR]
 
 The `best` protocol chooses its exploration probability ε last, on the same 500 selection starts
 (seed 1000 + training seed) as the rest, and ε needs no new plan (it only changes how the policy
@@ -49,7 +50,7 @@ def _cell(cells: Path, task: str, seed: int) -> dict:
 
 
 def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int,
-             revisits: tuple[str, ...] = ('same',)) -> dict:
+             revisits: tuple[str, ...] = ('same',), check_own: bool = False) -> dict:
     """One model's ε (and revisit rule) chosen again, and (when it changes) the new choice on the cell's
     reported starts."""
     name = f'{method}_best_seed{seed}'
@@ -95,17 +96,34 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     opt = np.asarray(optimum['steps'], float)
     out['reported_before'] = {'mean_steps': row['mean_steps'], 'success_rate': row['success_rate'],
                               'ratio_to_optimal': row['ratio_to_optimal']}
+    reported = dict(episodes=cell['episodes'], seed=cell['seed'], **place)
+    if check_own:  # the paired difference is against the cell's steps: the model must give them
+        own, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), **reported)
+        if not np.array_equal(own.steps, before):
+            raise SystemExit(f'explore_selection: {model_path} does not give the steps of {name} in the cell')
     if chosen['explore'] == row['explore'] and chosen['revisit'] == before_revisit:
         out['reported_after'], after = out['reported_before'], before
+        new_row = row
     else:
-        stats, _ = evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(),
-                                  episodes=cell['episodes'], seed=cell['seed'], **place)
+        stats, _ = evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)
         after = stats.steps
         out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
                                  'ratio_to_optimal': float(after[:len(opt)].mean() / opt.mean())}
+        new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': chosen['explore'],
+                   'revisit': chosen['revisit'], 'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
     out['paired_after_minus_before'] = paired(before, after)
     out['steps_after_minus_before'] = np.asarray(after) - before  # for the pooled interval; not written
+    out['row_after'] = new_row  # for --cells-out; not written
     return out
+
+
+def study_cell(cell: dict, records: list[dict]) -> dict:
+    """``cell`` with each reselected model's row as this selection makes it, and the records beside."""
+    rows = {r['model']: r.pop('row_after') for r in records}
+    policies = {name: dict(cell.get('policies', {}).get(name, {}), explore=rows[name]['explore'],
+                           revisit=rows[name].get('revisit', 'same')) for name in rows}
+    return dict(cell, agents=[rows.get(a.get('model'), a) for a in cell['agents']],
+                policies=dict(cell.get('policies', {}), **policies), explore_selection=records)
 
 
 def main() -> int:
@@ -119,18 +137,24 @@ def main() -> int:
     parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=['same'],
                         help='revisit rules crossed with the ε grid (default: same, the cells\' own)')
     parser.add_argument('--out', type=Path, default=None)
+    parser.add_argument('--cells-out', type=Path, default=None,
+                        help='also write each cell with the reselected rows to this folder (after checking that each '
+                             'model gives its cell\'s steps), for paired_cells.py and reproduce_paper.py --summarise')
     args = parser.parse_args()
     if args.select_episodes < 1:
         parser.error('--select-episodes must be at least 1')
     records, table = [], []
+    by_cell: dict[tuple[str, int], list[dict]] = {}
     for task in args.tasks:
         for method in args.methods:
             diffs = []
             for seed in args.seeds:
                 cell = _cell(args.cells, task, seed)
                 rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
-                               args.select_episodes, tuple(dict.fromkeys(args.revisits)))
+                               args.select_episodes, tuple(dict.fromkeys(args.revisits)),
+                               check_own=args.cells_out is not None)
                 diffs.append(rec.pop('steps_after_minus_before'))
+                by_cell.setdefault((task, seed), []).append(rec)
                 records.append(rec)
                 b, a = rec['reported_before'], rec['reported_after']
                 lo_hi = rec['paired_after_minus_before']
@@ -141,12 +165,20 @@ def main() -> int:
                              f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
                              f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '
                              f'{lo_hi[0]:+.2f} ({lo_hi[1]:+.2f} .. {lo_hi[2]:+.2f}) |')
-                print(json.dumps(records[-1]), flush=True)
+                print(json.dumps({k: v for k, v in records[-1].items() if k != 'row_after'}), flush=True)
             m, lo, hi = interval(diffs)
             table.append(f'| {task} | {method} | all | | | | {m:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
-    print('| task | method | seed | ε (500 → more starts) | before: steps / success / x opt | after | '
+    print('| task | method | seed | ε (the cell\'s → this selection\'s) | before: steps / success / x opt | after | '
           'after − before (95 %) |\n| --- | --- | --- | --- | --- | --- | --- |')
     print('\n'.join(table))
+    if args.cells_out is not None:
+        args.cells_out.mkdir(parents=True, exist_ok=True)
+        for (task, seed), recs in by_cell.items():
+            path = args.cells_out / f'{task}_seed{seed}.json'
+            path.write_text(json.dumps(study_cell(_cell(args.cells, task, seed), recs)) + '\n')
+            print(f'wrote {path}')
+    for rec in records:
+        rec.pop('row_after', None)
     if args.out is not None:
         args.out.write_text(json.dumps(records, indent=1) + '\n')
     return 0

@@ -53,6 +53,15 @@ def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones
         after = steps(chosen[1], 30, 100, chosen[0])
         assert rec['reported_after']['mean_steps'] == pytest.approx(after.mean())
         assert rec['paired_after_minus_before'][0] == pytest.approx((after - reported).mean())
+    # the study's cell: the row as the selection makes it, the rest of the cell as it was
+    rec = explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=40, revisits=('same', 'next'),
+                                     check_own=True)
+    row = explore_selection.study_cell(cell, [rec])['agents'][1]
+    assert row['steps'] == steps(rec['explore_after'], 30, 100, rec['revisit_after']).tolist()
+    assert (row['explore'], row.get('revisit', 'same')) == (rec['explore_after'], rec['revisit_after'])
+    with pytest.raises(SystemExit, match='does not give the steps'):
+        explore_selection.reselect(_cell(reported + 1, policy.explore, policy.neighbours, policy.revisit),
+                                   small_room_model, 'ppsr', 0, select_episodes=10, check_own=True)
 
 
 def test_a_model_that_is_not_the_cells_or_missing_is_refused(small_room_model: Path) -> None:
