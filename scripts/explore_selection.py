@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from exploration_effect import paired  # noqa: E402
 from paired_cells import interval, read_cell  # noqa: E402
+from reproduce_paper import _commit  # noqa: E402
 
 from ppsr_ros.errors import ModelError  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
@@ -117,13 +118,68 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     return out
 
 
-def study_cell(cell: dict, records: list[dict]) -> dict:
-    """``cell`` with each reselected model's row as this selection makes it, and the records beside."""
+def reselect_oracle(cell: dict, seed: int) -> dict:
+    """The cell's ``best`` oracle planned again by the protocol as it now runs (its last stage with the revisit
+    rules), checked to make the cell's choices of rewards, k and gamma; where its (revisit, ε) differs from the
+    cell's, run on the reported starts and paired with the cell's oracle steps."""
+    from ppsr_ros.protocols import cached_oracle
+
+    row = next(a for a in cell['agents'] if a['method'] == 'oracle' and a.get('protocol') == 'best')
+    optimum = np.asarray(next(a for a in cell['agents'] if a['method'] == 'optimal')['steps'], float)
+    budget = [p for p in cell['policies'].values() if p.get('protocol') == 'best']
+    traces, steps = max(int(p['plan_traces']) for p in budget), max(int(p['plan_steps']) for p in budget)
+    policy, chosen = cached_oracle(cell['world'], layout=cell['layout'], protocol='best', seed=cell['seed'],
+                                   traces=traces, steps=steps)
+    mine = (chosen['rewards'], policy.neighbours, policy.gamma)
+    if mine != (row['rewards'], row['neighbours'], row['gamma']):
+        raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again chose {mine}, '
+                         f'the cell {(row["rewards"], row["neighbours"], row["gamma"])}')
+    reported = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'],
+                    episodes=cell['episodes'], seed=cell['seed'])
+    before = np.asarray(row['steps'])
+    own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], 'same'), **reported)
+    if not np.array_equal(own.steps, before):
+        raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again does not give '
+                         'the cell\'s steps')
+    out = {'task': cell['task'], 'seed': seed, 'model': 'oracle_best', 'oracle': True,
+           'selection': {'seed': SELECT_SEED + cell['seed'], 'tried': [t for t in chosen['selection']
+                                                                        if 'revisit' in t]},
+           'explore_before': row['explore'], 'explore_after': policy.explore,
+           'revisit_before': 'same', 'revisit_after': policy.revisit,
+           'reported_before': {k: row[k] for k in ('mean_steps', 'success_rate', 'ratio_to_optimal')}}
+    if (policy.revisit, policy.explore) == ('same', row['explore']):
+        out['reported_after'], after, new_row = out['reported_before'], before, row
+    else:
+        stats, _ = evaluate_agent('oracle', policy=policy, **reported)
+        after = stats.steps
+        out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
+                                 'ratio_to_optimal': float(after[:len(optimum)].mean() / optimum.mean())}
+        new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': policy.explore,
+                   'revisit': policy.revisit, 'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
+    out['paired_after_minus_before'] = paired(before, after)
+    out['steps_after_minus_before'] = np.asarray(after) - before
+    out['row_after'] = new_row
+    return out
+
+
+def study_cell(cell: dict, records: list[dict], commit: str = '') -> dict:
+    """``cell`` with each reselected model's row as this selection makes it, and the records beside
+    (``commit``: the code this ran at, named beside the cell's own)."""
     rows = {r['model']: r.pop('row_after') for r in records}
+    oracle = rows.pop('oracle_best', None)
+    what = ' and '.join([*(['best rows'] if rows else []), *(['best oracle'] if oracle is not None else [])])
     policies = {name: dict(cell.get('policies', {}).get(name, {}), explore=rows[name]['explore'],
                            revisit=rows[name].get('revisit', 'same')) for name in rows}
-    return dict(cell, agents=[rows.get(a.get('model'), a) for a in cell['agents']],
-                policies=dict(cell.get('policies', {}), **policies), explore_selection=records)
+
+    def new(a: dict) -> dict:
+        if oracle is not None and a['method'] == 'oracle' and a.get('protocol') == 'best':
+            return oracle
+        return rows.get(a.get('model'), a)
+
+    return dict(cell, agents=[new(a) for a in cell['agents']],
+                policies=dict(cell.get('policies', {}), **policies),
+                explore_selection=[*cell.get('explore_selection', []), *records],
+                commit=f'{cell.get("commit") or "unknown"}, its {what} chosen again at {commit or "unknown"}')
 
 
 def main() -> int:
@@ -132,11 +188,14 @@ def main() -> int:
     parser.add_argument('models', type=Path)
     parser.add_argument('--tasks', nargs='+', default=['paper', 'swapped'])
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
-    parser.add_argument('--methods', nargs='+', default=['ppsr', 'spectral'])
+    parser.add_argument('--methods', nargs='*', default=['ppsr', 'spectral'])
     parser.add_argument('--select-episodes', type=int, default=2000)
     parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=['same'],
                         help='revisit rules crossed with the ε grid (default: same, the cells\' own)')
     parser.add_argument('--out', type=Path, default=None)
+    parser.add_argument('--oracles', action='store_true',
+                        help='also plan each cell\'s best oracle again as the protocol now runs (minutes each; '
+                             'kept in the oracle cache) and run its new choice on the reported starts')
     parser.add_argument('--cells-out', type=Path, default=None,
                         help='also write each cell with the reselected rows to this folder (after checking that each '
                              'model gives its cell\'s steps), for paired_cells.py and reproduce_paper.py --summarise')
@@ -145,14 +204,18 @@ def main() -> int:
         parser.error('--select-episodes must be at least 1')
     records, table = [], []
     by_cell: dict[tuple[str, int], list[dict]] = {}
+    methods = [*args.methods, *(['oracle'] if args.oracles else [])]
     for task in args.tasks:
-        for method in args.methods:
+        for method in methods:
             diffs = []
             for seed in args.seeds:
                 cell = _cell(args.cells, task, seed)
-                rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
-                               args.select_episodes, tuple(dict.fromkeys(args.revisits)),
-                               check_own=args.cells_out is not None)
+                if method == 'oracle':
+                    rec = reselect_oracle(cell, seed)
+                else:
+                    rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
+                                   args.select_episodes, tuple(dict.fromkeys(args.revisits)),
+                                   check_own=args.cells_out is not None)
                 diffs.append(rec.pop('steps_after_minus_before'))
                 by_cell.setdefault((task, seed), []).append(rec)
                 records.append(rec)
@@ -175,7 +238,7 @@ def main() -> int:
         args.cells_out.mkdir(parents=True, exist_ok=True)
         for (task, seed), recs in by_cell.items():
             path = args.cells_out / f'{task}_seed{seed}.json'
-            path.write_text(json.dumps(study_cell(_cell(args.cells, task, seed), recs)) + '\n')
+            path.write_text(json.dumps(study_cell(_cell(args.cells, task, seed), recs, _commit())) + '\n')
             print(f'wrote {path}')
     for rec in records:
         rec.pop('row_after', None)
