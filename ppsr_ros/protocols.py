@@ -204,8 +204,9 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
             ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """For each group of candidates: screen them on the screening share, then k x gamma around the group's
     winner on all the points; the group whose k x gamma best has the fewest steps wins (the first of
-    equals); then the winner's exploration probability (no new plan: it changes only how the policy
-    acts). The first two stages act with the first of ``cfg.explores``; a candidate met twice is run once."""
+    equals); then the winner's exploration probability crossed with the revisit rules (no new plan: they
+    change only how the policy acts). The first two stages act with the first of ``cfg.explores`` and of
+    ``cfg.revisits``; a candidate met twice is run once."""
     memo: dict[tuple[bool, tuple[tuple[str, Any], ...]], float] = {}
 
     def measured(c: dict[str, Any], screen: bool) -> float:
