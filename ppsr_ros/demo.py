@@ -227,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
                     models[key] = model.save(work / f'{key}.npz')
                     p = model.meta['policy']
                     print(f'  {key}: state {p["state"]}, rewards {p["rewards"]}, k {p["neighbours"]}, '
-                          f'gamma {p["gamma"]}', flush=True)
+                          f'gamma {p["gamma"]}, explore {p.get("explore", 0.0):g}, revisit {p.get("revisit", "same")}',
+                          flush=True)
         timings['train'] = s.seconds
         with _stage('3/5 evaluate: optimum, random, oracle, spectral, P-PSR') as s:
             from ppsr_ros.evaluation import run_evaluation

@@ -202,7 +202,8 @@ class RuntimeNode(LifecycleNode):
         self._pose_pub = self.create_lifecycle_publisher(PoseWithCovarianceStamped, 'pose_estimate', RELIABLE)
         self._reset = self.create_client(Reset, 'reset')
         self.get_logger().info(f'model {self.path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
-                               f'id {self.model_id}) for the {self.world} world')
+                               f'id {self.model_id}) for the {self.world} world; state {self.model.state_kind}, '
+                               f'explore {self.policy.explore:g}, revisit {self.policy.revisit}')
         return super().on_configure(state)
 
     def _load(self) -> None:
