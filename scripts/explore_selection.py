@@ -95,23 +95,30 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         out.update(revisit_before=before_revisit, revisit_after=chosen['revisit'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
-    out['reported_before'] = {'mean_steps': row['mean_steps'], 'success_rate': row['success_rate'],
-                              'ratio_to_optimal': row['ratio_to_optimal']}
     reported = dict(episodes=cell['episodes'], seed=cell['seed'], **place)
     if check_own:  # the paired difference is against the cell's steps: the model must give them
         own, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), **reported)
         if not np.array_equal(own.steps, before):
             raise SystemExit(f'explore_selection: {model_path} does not give the steps of {name} in the cell')
-    if chosen['explore'] == row['explore'] and chosen['revisit'] == before_revisit:
-        out['reported_after'], after = out['reported_before'], before
-        new_row = row
+    changed = (chosen['explore'], chosen['revisit']) != (row['explore'], before_revisit)
+    return _after(out, row, opt, changed, chosen['explore'], chosen['revisit'],
+                  lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0])
+
+
+def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: float, revisit: str, run) -> dict:  # noqa: ANN001
+    """``out`` with the new choice on the reported starts (``run()``, only when ``changed``), paired with the
+    cell's ``row``: its figures, the paired difference, and (not written) the steps and the new row."""
+    before = np.asarray(row['steps'])
+    out['reported_before'] = {k: row[k] for k in ('mean_steps', 'success_rate', 'ratio_to_optimal')}
+    if not changed:
+        out['reported_after'], after, new_row = out['reported_before'], before, row
     else:
-        stats, _ = evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)
+        stats = run()
         after = stats.steps
         out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
-                                 'ratio_to_optimal': float(after[:len(opt)].mean() / opt.mean())}
-        new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': chosen['explore'],
-                   'revisit': chosen['revisit'], 'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
+                                 'ratio_to_optimal': float(after[:len(optimum)].mean() / optimum.mean())}
+        new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': explore, 'revisit': revisit,
+                   'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
     out['paired_after_minus_before'] = paired(before, after)
     out['steps_after_minus_before'] = np.asarray(after) - before  # for the pooled interval; not written
     out['row_after'] = new_row  # for --cells-out; not written
@@ -145,21 +152,10 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
            'selection': {'seed': SELECT_SEED + cell['seed'], 'tried': [t for t in chosen['selection']
                                                                         if 'revisit' in t]},
            'explore_before': row['explore'], 'explore_after': policy.explore,
-           'revisit_before': 'same', 'revisit_after': policy.revisit,
-           'reported_before': {k: row[k] for k in ('mean_steps', 'success_rate', 'ratio_to_optimal')}}
-    if (policy.revisit, policy.explore) == ('same', row['explore']):
-        out['reported_after'], after, new_row = out['reported_before'], before, row
-    else:
-        stats, _ = evaluate_agent('oracle', policy=policy, **reported)
-        after = stats.steps
-        out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
-                                 'ratio_to_optimal': float(after[:len(optimum)].mean() / optimum.mean())}
-        new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': policy.explore,
-                   'revisit': policy.revisit, 'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
-    out['paired_after_minus_before'] = paired(before, after)
-    out['steps_after_minus_before'] = np.asarray(after) - before
-    out['row_after'] = new_row
-    return out
+           'revisit_before': 'same', 'revisit_after': policy.revisit}
+    changed = (policy.revisit, policy.explore) != ('same', row['explore'])
+    return _after(out, row, optimum, changed, policy.explore, policy.revisit,
+                  lambda: evaluate_agent('oracle', policy=policy, **reported)[0])
 
 
 def study_cell(cell: dict, records: list[dict], commit: str = '') -> dict:
