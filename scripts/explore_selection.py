@@ -44,6 +44,7 @@ from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.planning import REVISITS  # noqa: E402
 from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
+from ppsr_ros.worlds import get_world  # noqa: E402
 
 
 def _cell(cells: Path, task: str, seed: int) -> dict:
@@ -95,7 +96,7 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         out.update(revisit_before=before_revisit, revisit_after=chosen['revisit'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
-    reported = dict(episodes=cell['episodes'], seed=cell['seed'], **place)
+    reported = dict(episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell), **place)
     if check_own:  # the paired difference is against the cell's steps: the model must give them
         own, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), **reported)
         if not np.array_equal(own.steps, before):
@@ -103,6 +104,12 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     changed = (chosen['explore'], chosen['revisit']) != (row['explore'], before_revisit)
     return _after(out, row, opt, changed, chosen['explore'], chosen['revisit'],
                   lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0])
+
+
+def _starts(cell: dict) -> np.ndarray:
+    """The cell's reported starts, given to each run as ``run_evaluation`` gives them (where sensors are noisy, a
+    run that draws its own starts sees other noise than one handed the same starts)."""
+    return get_world(cell['world']).make_env(cell['episodes'], layout=cell['layout'], seed=cell['seed']).poses.copy()
 
 
 def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: float, revisit: str, run) -> dict:  # noqa: ANN001
@@ -142,7 +149,7 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
         raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again chose {mine}, '
                          f'the cell {(row["rewards"], row["neighbours"], row["gamma"])}')
     reported = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'],
-                    episodes=cell['episodes'], seed=cell['seed'])
+                    episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell))
     before = np.asarray(row['steps'])
     own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], 'same'), **reported)
     if not np.array_equal(own.steps, before):
