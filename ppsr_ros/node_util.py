@@ -184,22 +184,27 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     code = 0
     node: N | None = None
     try:
-        node = factory()
-        executor = EventsExecutor() if events else SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not (finished is not None and finished(node)):
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        try:
+            node = factory()
+            executor = EventsExecutor() if events else SingleThreadedExecutor()
+            executor.add_node(node)
+            while rclpy.ok() and not (finished is not None and finished(node)):
+                executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except PpsrError as exc:  # invalid parameters: one line, non-zero exit
+            if rclpy.ok():  # (else a SIGINT shut the context down while the node was starting: a clean stop)
+                print(f'error: {exc}', file=sys.stderr)
+                code = 1
+        except Exception:
+            # a SIGINT while the node was still being built shuts the context down under it, and rcl then
+            # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop
+            if rclpy.ok():
+                raise
+    except KeyboardInterrupt:
+        # the same SIGINT's KeyboardInterrupt can land inside one of the handlers above (a CI run saw it
+        # in the rclpy.ok() after a node's construction failed under it): still a clean stop
         pass
-    except PpsrError as exc:  # invalid parameters: one line, non-zero exit
-        if rclpy.ok():  # (else a SIGINT shut the context down while the node was starting: a clean stop)
-            print(f'error: {exc}', file=sys.stderr)
-            code = 1
-    except Exception:
-        # a SIGINT while the node was still being built shuts the context down under it, and rcl then
-        # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             if on_exit is not None:
