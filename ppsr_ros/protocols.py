@@ -292,12 +292,20 @@ def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transiti
     return planned[key].with_explore(c.get('explore', 0.0), c.get('revisit', 'same'))
 
 
+def _check_revisits(cfg: BestSettings) -> None:
+    """Refuse unknown revisit rules before any point is made (the last stage would meet them minutes later)."""
+    unknown = [r for r in cfg.revisits if r not in REVISITS]
+    if unknown or not cfg.revisits:
+        raise ValueError(f'revisits {list(cfg.revisits)!r}: expected some of {", ".join(REVISITS)}')
+
+
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
               ) -> tuple[Transitions, Policy, dict[str, Any]]:
     """This project's planner for a model (module docstring); returns the experience, the policy, the record."""
     cfg = settings or BestSettings()
     if cfg.state_search not in STATE_SEARCHES:
         raise ValueError(f'state_search {cfg.state_search!r}: expected one of {", ".join(STATE_SEARCHES)}')
+    _check_revisits(cfg)
     show = report or (lambda line: None)
     world = model.meta['world']
     layout = model.meta.get('layout') or 'paper'
@@ -346,6 +354,7 @@ def plan_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: in
                                           seed=seed + 1)['paper']
         return plan(experience, world), {'neighbours': 10, 'gamma': 0.95, 'rewards': 'paper'}
     cfg = settings or BestSettings()
+    _check_revisits(cfg)
     points = simulated_experience(None, world, layout=layout, traces=traces, steps=steps, seed=POINTS_SEED + seed + 1,
                                   schemes=cfg.rewards)
     screened = _screen(points, traces, cfg.screen)

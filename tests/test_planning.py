@@ -346,6 +346,12 @@ def test_the_state_search_each_grids_every_state_before_choosing() -> None:
         assert min(t['mean_steps'] for t in tried if 'explore' in t) == score(chosen, False)
     with pytest.raises(ValueError, match="state_search 'both': expected one of screen, each"):
         protocols.plan_best(None, seed=0, settings=protocols.BestSettings(state_search='both'))
+    for bad in (('sometimes',), ()):
+        with pytest.raises(ValueError, match='revisits .*: expected some of same, next'):
+            protocols.plan_best(None, seed=0, settings=protocols.BestSettings(revisits=bad))
+        with pytest.raises(ValueError, match='revisits .*: expected some of same, next'):
+            protocols.plan_oracle('room', layout='paper', protocol='best', seed=0, traces=10, steps=2,
+                                  settings=protocols.BestSettings(revisits=bad))
 
 @pytest.mark.parametrize('protocol', ['paper', 'best'])
 def test_planned_oracles_are_kept_and_planned_again_when_damaged(protocol: str, tmp_path: Path,
