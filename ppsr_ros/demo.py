@@ -210,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
             import copy
 
             from ppsr_ros.model import load_model
+            from ppsr_ros.planning import revisit_label
             from ppsr_ros.protocols import BestSettings
             from ppsr_ros.traces import load_episodes, make_traces
             from ppsr_ros.training import plan_model, subsample, train_model
@@ -227,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                     models[key] = model.save(work / f'{key}.npz')
                     p = model.meta['policy']
                     print(f'  {key}: state {p["state"]}, rewards {p["rewards"]}, k {p["neighbours"]}, '
-                          f'gamma {p["gamma"]}, explore {p.get("explore", 0.0):g}, revisit {p.get("revisit", "same")}',
+                          f'gamma {p["gamma"]}, explore {p.get("explore", 0.0):g}, revisit {revisit_label(p)}',
                           flush=True)
         timings['train'] = s.seconds
         with _stage('3/5 evaluate: optimum, random, oracle, spectral, P-PSR') as s:

@@ -299,7 +299,8 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         oracle.require_converged()
         add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
-            explore=oracle.explore, revisit=oracle.revisit, rewards=chosen['rewards'])
+            explore=oracle.explore, revisit=oracle.revisit, revisit_radius=oracle.revisit_radius,
+            rewards=chosen['rewards'])
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])
@@ -308,7 +309,8 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         stats = run_agent('belief', model=m, **spread)
         add(f'{method} d={d} {proto} ({name})', method, list(range(d)), stats, model=name, protocol=proto, state=state,
             rewards=p.get('rewards', 'paper'), neighbours=p['neighbours'], gamma=p['gamma'],
-            explore=p.get('explore', 0.0), revisit=p.get('revisit', 'same'))
+            explore=p.get('explore', 0.0), revisit=p.get('revisit', 'same'),
+            revisit_radius=p.get('revisit_radius', 0.0))
         if name not in with_subsets:
             continue
         select = dict(common, seed=seed + SELECT_SEED, episodes=max(episodes // 10, 200))
@@ -317,16 +319,14 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         opts = {'neighbours': p['neighbours'], 'gamma': p['gamma']}
         for r in range(1, d + 1):
             for combo in itertools.combinations(range(d), r):
-                pol = plan(m.experience(), world, dims=combo, **opts)
-                pol.explore, pol.revisit = float(p.get('explore', 0.0)), str(p.get('revisit', 'same'))
+                pol = _acting_as(plan(m.experience(), world, dims=combo, **opts), p)
                 s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=combo, **select)
                 tried.append({'dims': list(combo), **s.summary()})
                 if best is None or tried[-1]['mean_steps'] < best[0]:
                     best = (tried[-1]['mean_steps'], list(combo))
         selections[name] = {'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'subsets': tried}
         assert best is not None
-        pol = plan(m.experience(), world, dims=best[1], **opts)
-        pol.explore, pol.revisit = float(p.get('explore', 0.0)), str(p.get('revisit', 'same'))
+        pol = _acting_as(plan(m.experience(), world, dims=best[1], **opts), p)
         s, _ = evaluate_agent('belief', policy=pol, tracker=m.make_tracker(), dims=best[1], starts=starts,
                               **common)
         add(f'{method} best subset {[i + 1 for i in best[1]]} {proto} ({name})', method, best[1], s, model=name,
@@ -335,3 +335,8 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     return {'world': world, 'layout': layout, 'episodes': episodes, 'max_steps': max_steps, 'seed': seed,
             'optimum_starts': n_opt, 'agents': rows, 'subset_selection': selections,
             'seconds': time.monotonic() - started}
+
+
+def _acting_as(policy: Policy, meta: dict[str, Any]) -> Policy:
+    """``policy`` acting as the stored policy ``meta`` acts: its exploration and revisit rule."""
+    return policy.with_explore(meta.get('explore', 0.0), meta.get('revisit', 'same'), meta.get('revisit_radius', 0.0))

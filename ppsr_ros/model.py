@@ -318,8 +318,8 @@ def _validate_meta(path: Path, meta: dict[str, Any]) -> None:
         raise ModelError(f'{path}: policy explore {policy["explore"]!r:.40} is not a probability in [0, 1)')
     if 'revisit' in policy and policy['revisit'] not in REVISITS:
         raise ModelError(f'{path}: policy revisit {policy["revisit"]!r:.40} is not one of {", ".join(REVISITS)}')
-    for key in ('tolerance', 'residual'):
-        if not _is_number(policy[key]) or policy[key] < 0:
+    for key in ('tolerance', 'residual', 'revisit_radius'):
+        if key in policy and (not _is_number(policy[key]) or policy[key] < 0):
             raise ModelError(f'{path}: policy {key} {policy[key]!r:.40} is not a finite number >= 0')
     if not _is_int(policy['iterations'], 0) or not isinstance(policy['converged'], bool):
         raise ModelError(f'{path}: policy iterations/converged are not an integer and a boolean')

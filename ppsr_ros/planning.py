@@ -29,14 +29,19 @@ taken there in this episode (the first of equal values), and once every allowed 
 taken there, as on a first visit. The caller keeps the memory (:class:`Visits`, one per run of
 episodes). In a noise-free world a greedy policy on a finite-memory state fails almost only by exact
 loops (``results/evaluation/NOTES.md``, item 7); this rule leaves each loop without a random draw.
-Where observations are noisy a state never repeats exactly and the rule never acts.
+Where observations are noisy a state never repeats exactly and the exact rule never acts; with a
+``revisit_radius`` r > 0 a step counts as a revisit where the episode has been within r of its state
+(Euclidean, in the look-up's scaled coordinates), and the actions taken anywhere within r count as
+tried there. The ``best`` protocol chooses the rule and r on selection starts.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,7 +50,7 @@ from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
 from sim_nodes.streams import counter_integers, counter_uniform, counter_word, stream_key
 
-__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'value_iteration']
+__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'check_radius', 'revisit_label', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
 LOOKUP = 'knn-merged-repeats-index-ties'
@@ -80,40 +85,76 @@ def _explore_keys(seed: int) -> tuple[np.uint64, np.uint64]:
 class Visits:
     """The allowed actions each episode has taken at each state it has been in (for ``revisit='next'``).
 
-    Keyed by episode id and the state's bytes (float64): the live runtime (one row) and the evaluation
-    (a batch) see bit-for-bit the same states, so they remember alike. ``revisits`` counts the steps
-    that met a state their episode had been in.
+    With radius 0 (the exact rule) keyed by episode id and the state's bytes (float64): the live runtime
+    (one row) and the evaluation (a batch) see bit-for-bit the same states, so they remember alike. With
+    a radius r > 0 each episode keeps its scaled states and the action taken at each, and a state's tried
+    actions are those taken within r of it (the same arithmetic for a live row and a batch row).
+    ``revisits`` counts the steps that met a state their episode had been in (or near).
     """
 
     def __init__(self) -> None:
         self._taken: dict[int, dict[bytes, int]] = {}
+        self._near: dict[int, list[Any]] = {}  # episode -> [scaled states (cap, d), actions (cap,), count]
         self.revisits = 0
 
     def forget(self, episodes: NDArray[np.integer] | None = None) -> None:
         """Drop what the given episodes (all when None) remember."""
         if episodes is None:
             self._taken.clear()
+            self._near.clear()
             return
         for e in np.asarray(episodes).reshape(-1).tolist():
             self._taken.pop(int(e), None)
+            self._near.pop(int(e), None)
 
-    def choose(self, episode: int, state: FloatArray, q: FloatArray, first: int) -> int:
+    def choose(self, episode: int, state: FloatArray, q: FloatArray, first: int, *, radius: float = 0.0,
+               scale: FloatArray | None = None) -> int:
         """The allowed-action index to take at ``state`` (``q``: the allowed actions' values), where a
-        first visit takes ``first``; the choice is remembered."""
-        seen = self._taken.setdefault(episode, {})
-        key = np.ascontiguousarray(state, np.float64).tobytes()
-        mask = seen.get(key)
-        j = first
-        if mask is None:
-            mask = 0
+        first visit takes ``first``; the choice is remembered. ``radius`` > 0: a state within ``radius``
+        of one the episode has been in, after dividing by ``scale``, is a revisit of it."""
+        if radius > 0.0:
+            x = np.asarray(state, np.float64).reshape(-1) / scale
+            mask = self._near_mask(episode, x, radius)
         else:
+            seen = self._taken.setdefault(episode, {})
+            key = np.ascontiguousarray(state, np.float64).tobytes()
+            mask = seen.get(key)
+        j = first
+        if mask is not None:
             self.revisits += 1
             for a in sorted(range(len(q)), key=lambda i: -float(q[i])):  # stable: the first of equal values
                 if not mask >> a & 1:
                     j = a
                     break
-        seen[key] = mask | 1 << j
+        if radius > 0.0:
+            self._remember_near(episode, x, j)
+        else:
+            seen[key] = (mask or 0) | 1 << j
         return j
+
+    def _near_mask(self, episode: int, x: FloatArray, radius: float) -> int | None:
+        """The actions the episode took within ``radius`` of ``x`` (a bitmask), None where it never was near."""
+        entry = self._near.get(episode)
+        if entry is None:
+            entry = self._near[episode] = [np.empty((8, len(x))), np.empty(8, np.int64), 0]
+        states, actions, n = entry
+        if n == 0:
+            return None
+        d2 = ((states[:n] - x) ** 2).sum(axis=1)
+        hit = actions[:n][d2 <= radius * radius]
+        if not len(hit):
+            return None
+        return int(np.bitwise_or.reduce(np.left_shift(1, hit)))
+
+    def _remember_near(self, episode: int, x: FloatArray, j: int) -> None:
+        entry = self._near[episode]
+        states, actions, n = entry
+        if n == len(states):  # grow by doubling: a long live episode stays linear
+            entry[0] = states = np.concatenate([states, np.empty_like(states)])
+            entry[1] = actions = np.concatenate([actions, np.empty_like(actions)])
+        states[n] = x
+        actions[n] = j
+        entry[2] = n + 1
 
 
 class _Lookup:
@@ -197,6 +238,7 @@ class Policy:
     residual: float
     explore: float = 0.0        # probability of a uniformly random allowed action instead of the greedy one
     revisit: str = 'same'       # at a state the episode has been in: as anywhere, or the next untried action
+    revisit_radius: float = 0.0  # 'next': a state within this (scaled) distance of a visited one is a revisit
     _cache: dict[str, tuple[_Lookup, FloatArray]] = field(default_factory=dict, repr=False)
 
     def _lookup(self, which: str) -> tuple[_Lookup, FloatArray]:
@@ -224,7 +266,7 @@ class Policy:
         are functions of ``(seed, episode, step)`` alone (:mod:`sim_nodes.streams`): the live runtime
         (one row, the run's episode count) and the evaluation (its episode ids) draw alike. With
         ``revisit='next'``, ``episodes`` and ``visits`` given, a row at a state its episode has been in
-        takes the best allowed action not yet taken there instead (:class:`Visits`).
+        (within ``revisit_radius``) takes the best allowed action not yet taken there instead (:class:`Visits`).
         """
         q, best = self._q(beliefs, 'allowed')
         ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
@@ -238,7 +280,8 @@ class Policy:
                 if counter_word(coin_key, ids[0], step) * 2.0**-53 < self.explore:
                     j = int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))
             if remember:
-                j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q[0], j)  # type: ignore[union-attr]
+                j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q[0], j,  # type: ignore[union-attr]
+                                  radius=self.revisit_radius, scale=self.scale)
             return np.array([self.allowed[j]], np.int64), np.array([q[0, j]])
         if self.explore > 0.0 and ids is not None:
             steps = np.full(len(ids), int(step), np.int64)
@@ -248,16 +291,22 @@ class Policy:
             best = np.where(coin < self.explore, pick, best)
         if remember:
             rows = np.asarray(beliefs, np.float64).reshape(len(q), -1)
-            best = np.array([visits.choose(e, rows[i], q[i], j)  # type: ignore[union-attr]
+            best = np.array([visits.choose(e, rows[i], q[i], j, radius=self.revisit_radius,  # type: ignore[union-attr]
+                                           scale=self.scale)
                              for i, (e, j) in enumerate(zip(ids.tolist(), best.tolist(), strict=True))], np.intp)  # type: ignore[union-attr]
         return self.allowed[best], q[np.arange(len(q)), best]
 
-    def with_explore(self, explore: float, revisit: str | None = None) -> Policy:
-        """A copy acting with exploration probability ``explore`` (and ``revisit`` when given): the same points
-        and values, the look-up shared."""
+    def with_explore(self, explore: float, revisit: str | None = None, radius: float | None = None) -> Policy:
+        """A copy acting with exploration probability ``explore`` (and ``revisit``, ``radius`` when given): the
+        same points and values, the look-up shared.
+
+        Raises:
+            ValueError: on an unknown revisit rule or a radius that is negative or not finite.
+        """
         if revisit is not None and revisit not in REVISITS:
             raise ValueError(f'revisit {revisit!r}: expected one of {", ".join(REVISITS)}')
         return dataclasses.replace(self, explore=float(explore), revisit=self.revisit if revisit is None else revisit,
+                                   revisit_radius=self.revisit_radius if radius is None else check_radius(radius),
                                    _cache=self._cache)
 
     def require_converged(self) -> None:
@@ -275,7 +324,7 @@ class Policy:
         return {'n_actions': self.n_actions, 'neighbours': self.neighbours, 'gamma': self.gamma,
                 'tolerance': self.tolerance, 'iterations': self.iterations, 'converged': self.converged,
                 'residual': self.residual, 'allowed': self.allowed.tolist(), 'lookup': LOOKUP, 'explore': self.explore,
-                'revisit': self.revisit}
+                'revisit': self.revisit, 'revisit_radius': self.revisit_radius}
 
     @classmethod
     def from_parts(cls, experience: Transitions, backed_up: FloatArray, scale: FloatArray,
@@ -287,6 +336,10 @@ class Policy:
         """
         if meta.get('revisit', 'same') not in REVISITS:
             raise ModelError(f'the policy revisit {meta.get("revisit")!r:.40} is not one of {", ".join(REVISITS)}')
+        try:
+            radius = check_radius(meta.get('revisit_radius', 0.0))  # files before it: the exact rule
+        except ValueError as exc:
+            raise ModelError(f'the policy {exc}') from None
         if meta.get('lookup') != LOOKUP:
             raise ModelError(f'the policy was planned with look-up {meta.get("lookup", "plain knn")!r}, this code '
                              f'uses {LOOKUP!r}: train the model again')
@@ -296,7 +349,29 @@ class Policy:
                    int(meta['neighbours']), float(meta['gamma']), float(meta['tolerance']),  # type: ignore[arg-type]
                    int(meta['iterations']), bool(meta['converged']), float(meta['residual']),  # type: ignore[arg-type]
                    float(meta.get('explore', 0.0)),  # type: ignore[arg-type]  # files before it: greedy
-                   str(meta.get('revisit', 'same')))  # files before it: no memory
+                   str(meta.get('revisit', 'same')), radius)  # files before it: no memory
+
+
+def revisit_label(policy: Mapping[str, Any]) -> str:
+    """How a report names a policy's revisit rule (from its meta): ``same``, ``next`` (bit for bit) or
+    ``next within R``."""
+    revisit, radius = str(policy.get('revisit', 'same')), float(policy.get('revisit_radius', 0.0))
+    return f'{revisit} within {radius:g}' if revisit == 'next' and radius > 0.0 else revisit
+
+
+def check_radius(radius: object) -> float:
+    """``radius`` as a float, refused unless it is a finite number >= 0.
+
+    Raises:
+        ValueError: saying what it was.
+    """
+    try:
+        r = float(radius)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        r = float('nan')
+    if isinstance(radius, bool) or not np.isfinite(r) or r < 0.0:
+        raise ValueError(f'revisit radius {radius!r:.40} is not a finite number >= 0')
+    return r
 
 
 def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[int] | None = None,

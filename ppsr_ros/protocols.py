@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from ppsr_ros.evaluation import evaluate_agent, simulate_traces
 from ppsr_ros.learning import BeliefFilter, label_vectors
 from ppsr_ros.partitions import TraceSource, sample_traces
-from ppsr_ros.planning import REVISITS, Policy, Transitions, value_iteration
+from ppsr_ros.planning import REVISITS, Policy, Transitions, check_radius, value_iteration
 from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
@@ -146,13 +146,17 @@ class BestSettings:
     gammas: tuple[float, ...] = (0.9, 0.95)
     explores: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
     revisits: tuple[str, ...] = REVISITS  # chosen with explore: at a revisited state, as anywhere or the next action
+    #: with ``next``: how near (in the look-up's scaled units) a visited state counts as this one; 0 = bit for bit
+    revisit_radii: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2)
     grow: bool = True  # a grid (two values or more) whose best is its last grows past it, up to the caps below
     max_neighbours: int = 40
     max_gamma: float = 0.99
     max_explore: float = 0.5
+    max_revisit_radius: float = 0.8
 
     def grown(self, axis: str, values: Sequence[float]) -> float | None:
-        """The value after ``values`` on ``axis`` (``neighbours``, ``gamma`` or ``explore``), or None at the cap."""
+        """The value after ``values`` on ``axis`` (``neighbours``, ``gamma``, ``explore`` or ``revisit_radius``),
+        or None at the cap."""
         last = values[-1]
         if axis == 'neighbours':
             nxt: float = int(last) * 2
@@ -163,13 +167,17 @@ class BestSettings:
         if axis == 'explore':
             nxt = round(last + (last - values[-2]), 10)
             return nxt if nxt <= self.max_explore + 1e-12 else None
+        if axis == 'revisit_radius':
+            nxt = round(last * 2.0, 10)
+            return nxt if 0.0 < nxt <= self.max_revisit_radius + 1e-12 else None
         raise ValueError(f'no grid {axis!r}')
 
     def record(self) -> dict[str, Any]:
         """The selection's settings as JSON (kept in a planned model's record)."""
         return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
                 'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
-                'max_explore': self.max_explore, 'state_search': self.state_search, 'revisits': list(self.revisits)}
+                'max_explore': self.max_explore, 'state_search': self.state_search, 'revisits': list(self.revisits),
+                'revisit_radii': list(self.revisit_radii), 'max_revisit_radius': self.max_revisit_radius}
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -204,13 +212,14 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
             ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """For each group of candidates: screen them on the screening share, then k x gamma around the group's
     winner on all the points; the group whose k x gamma best has the fewest steps wins (the first of
-    equals); then the winner's exploration probability crossed with the revisit rules (no new plan: they
-    change only how the policy acts). The first two stages act with the first of ``cfg.explores`` and of
-    ``cfg.revisits``; a candidate met twice is run once."""
+    equals); then the winner's exploration probability crossed with the revisit rules and, for ``next``,
+    the revisit radii (no new plan: they change only how the policy acts). The first two stages act with
+    the first of ``cfg.explores``, ``cfg.revisits`` and ``cfg.revisit_radii``; a candidate met twice is run once."""
     memo: dict[tuple[bool, tuple[tuple[str, Any], ...]], float] = {}
 
     def measured(c: dict[str, Any], screen: bool) -> float:
-        c = dict(c, explore=c.get('explore', cfg.explores[0]), revisit=c.get('revisit', cfg.revisits[0]))
+        c = dict(c, explore=c.get('explore', cfg.explores[0]), revisit=c.get('revisit', cfg.revisits[0]),
+                 revisit_radius=c.get('revisit_radius', cfg.revisit_radii[0]))
         key = (screen, tuple(sorted(c.items())))
         if key not in memo:
             memo[key] = run(points(c, screen), c)
@@ -230,8 +239,10 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
         if chosen is None or best < value:
             chosen, value = gridded, best
     assert chosen is not None, 'no candidates'
-    chosen, tried3 = _grid(chosen, {'revisit': cfg.revisits, 'explore': cfg.explores}, lambda c: measured(c, False),
-                           cfg, report)
+    # a radius matters only to the memory: 'same' is measured at the first radius alone
+    chosen, tried3 = _grid(chosen, {'revisit': cfg.revisits, 'revisit_radius': cfg.revisit_radii,
+                                    'explore': cfg.explores}, lambda c: measured(c, False), cfg, report,
+                           skip=lambda c: c['revisit'] == 'same' and c['revisit_radius'] != cfg.revisit_radii[0])
     return chosen, tried + tried3
 
 
@@ -252,14 +263,16 @@ def _best(tried: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 #: the axes of a grid that grow past their last value (:meth:`BestSettings.grown`); the others are fixed choices
-_GROWING = ('neighbours', 'gamma', 'explore')
+_GROWING = ('neighbours', 'gamma', 'explore', 'revisit_radius')
 
 
-def _grid(base: dict[str, Any], axes: dict[str, Sequence[float]], run: Callable[[dict[str, Any]], float],
-          cfg: BestSettings, report: Report) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Every combination of the axes' values on top of ``base`` (in grid order); then, while the best sits
-    on the last value of an axis of two values or more and ``cfg`` lets that axis grow, the combinations
-    of the grown grid not yet measured (:meth:`BestSettings.grown`)."""
+def _grid(base: dict[str, Any], axes: dict[str, Sequence[Any]], run: Callable[[dict[str, Any]], float],
+          cfg: BestSettings, report: Report, skip: Callable[[dict[str, Any]], bool] = lambda c: False
+          ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Every combination of the axes' values on top of ``base`` (in grid order) but those ``skip`` names
+    (the same as another); then, while the best sits on the last value of an axis of two values or more
+    and ``cfg`` lets that axis grow, the combinations of the grown grid not yet measured
+    (:meth:`BestSettings.grown`)."""
     grids = {name: list(values) for name, values in axes.items()}
     tried: list[dict[str, Any]] = []
     seen: set[tuple[float, ...]] = set()
@@ -268,6 +281,8 @@ def _grid(base: dict[str, Any], axes: dict[str, Sequence[float]], run: Callable[
             if combo not in seen:
                 seen.add(combo)
                 c = dict(base, **dict(zip(grids, combo, strict=True)))
+                if skip(c):
+                    continue
                 tried.append({**c, 'mean_steps': run(c)})
                 report(f'select {c}: {tried[-1]["mean_steps"]:.1f} steps')
         best = _best(tried)
@@ -289,14 +304,19 @@ def _planned(planned: dict[tuple[int, int, float], Policy], experience: Transiti
     key = (id(experience), c['neighbours'], c['gamma'])
     if key not in planned:
         planned[key] = plan(experience, world, neighbours=c['neighbours'], gamma=c['gamma'])
-    return planned[key].with_explore(c.get('explore', 0.0), c.get('revisit', 'same'))
+    return planned[key].with_explore(c.get('explore', 0.0), c.get('revisit', 'same'), c.get('revisit_radius', 0.0))
 
 
 def _check_revisits(cfg: BestSettings) -> None:
-    """Refuse unknown revisit rules before any point is made (the last stage would meet them minutes later)."""
+    """Refuse unknown revisit rules and bad radii before any point is made (the last stage would meet them
+    minutes later)."""
     unknown = [r for r in cfg.revisits if r not in REVISITS]
     if unknown or not cfg.revisits:
         raise ValueError(f'revisits {list(cfg.revisits)!r}: expected some of {", ".join(REVISITS)}')
+    if not cfg.revisit_radii:
+        raise ValueError('revisit_radii is empty: give at least one radius (0: the exact rule)')
+    for r in cfg.revisit_radii:
+        check_radius(r)
 
 
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
@@ -380,7 +400,7 @@ _ORACLE_CODE = ('ppsr_ros/protocols.py', 'ppsr_ros/planning.py', 'ppsr_ros/evalu
                 'sim_nodes/pen.py', 'sim_nodes/streams.py')
 _POLICY_ARRAYS = ('points', 'actions', 'backed_up', 'scale', 'allowed')
 _POLICY_SCALARS = ('n_actions', 'neighbours', 'gamma', 'tolerance', 'iterations', 'converged', 'residual', 'explore',
-                   'revisit')
+                   'revisit', 'revisit_radius')
 
 
 def cached_oracle(world: str, *, layout: str, protocol: str, seed: int, traces: int, steps: int,
@@ -447,4 +467,5 @@ def _kept_policy(arrays: dict[str, NDArray], scalars: dict[str, Any]) -> Policy:
                   n_actions=n_actions, neighbours=int(scalars['neighbours']), gamma=float(scalars['gamma']),
                   tolerance=float(scalars['tolerance']), iterations=int(scalars['iterations']),
                   converged=bool(scalars['converged']), residual=float(scalars['residual']),
-                  explore=float(scalars['explore']), revisit=REVISITS[REVISITS.index(scalars.get('revisit', 'same'))])
+                  explore=float(scalars['explore']), revisit=REVISITS[REVISITS.index(scalars.get('revisit', 'same'))],
+                  revisit_radius=check_radius(scalars.get('revisit_radius', 0.0)))

@@ -62,7 +62,7 @@ from ppsr_ros.node_util import (
     run_node,
     stamp_ns,
 )
-from ppsr_ros.planning import Visits
+from ppsr_ros.planning import Visits, revisit_label
 from ppsr_ros.qos import RELIABLE, SENSOR
 from ppsr_ros.worlds import BAD_OBSERVATION_KINDS, BadObservation, get_world
 
@@ -203,7 +203,8 @@ class RuntimeNode(LifecycleNode):
         self._reset = self.create_client(Reset, 'reset')
         self.get_logger().info(f'model {self.path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
                                f'id {self.model_id}) for the {self.world} world; state {self.model.state_kind}, '
-                               f'explore {self.policy.explore:g}, revisit {self.policy.revisit}')
+                               f'explore {self.policy.explore:g}, '
+                               f'revisit {revisit_label(self.policy.meta())}')
         return super().on_configure(state)
 
     def _load(self) -> None:

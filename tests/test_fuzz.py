@@ -29,6 +29,7 @@ from hypothesis import strategies as st
 from ppsr_ros.cli import build_parser, main
 from ppsr_ros.errors import BagError, ModelError, UsageError
 from ppsr_ros.model import load_model
+from ppsr_ros.planning import Visits
 
 sys.path.insert(0, str(REPO / 'scripts'))
 import fuzz_inputs  # noqa: E402
@@ -268,7 +269,8 @@ def test_a_model_whose_array_header_or_member_flags_are_damaged_is_refused(capsy
 _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method', ('bandwidths', 'test'),
                 ('bandwidths', 'history'), ('bandwidths', 'observation'), ('policy', 'neighbours'),
                 ('policy', 'gamma'), ('policy', 'allowed'), ('policy', 'n_actions'), ('policy', 'state'),
-                ('policy', 'converged'), ('policy', 'tolerance'), ('policy', 'explore'), ('policy', 'revisit')]
+                ('policy', 'converged'), ('policy', 'tolerance'), ('policy', 'explore'), ('policy', 'revisit'),
+                ('policy', 'revisit_radius')]
 
 
 @FUZZ
@@ -300,8 +302,10 @@ def test_an_edited_model_is_refused_or_usable(tmp_path: Path, model: Path, field
     policy = edited.policy()
     tracker = edited.make_tracker()
     tracker.start(np.full((4, edited.meta['obs_dim']), 0.5))
-    actions, values = policy.act(tracker.states(), episodes=np.arange(4), step=3)
-    assert set(actions.tolist()) <= set(edited.meta['policy']['allowed']) and np.isfinite(values).all()
+    visits = Visits()  # the memory too, so that a revisit rule and radius are acted on (twice: a revisit)
+    for _ in range(2):
+        actions, values = policy.act(tracker.states(), episodes=np.arange(4), step=3, visits=visits)
+        assert set(actions.tolist()) <= set(edited.meta['policy']['allowed']) and np.isfinite(values).all()
 
 
 def test_a_damaged_zip_member_is_refused(tmp_path: Path, model: Path) -> None:

@@ -3,6 +3,7 @@ the closed loop, and ``ppsr evaluate``."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import pytest
 from ppsr_ros.errors import ModelError
 from ppsr_ros.evaluation import evaluate_agent, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
-from ppsr_ros.planning import Policy, Transitions, Visits, value_iteration
+from ppsr_ros.planning import Policy, Transitions, Visits, revisit_label, value_iteration
 from ppsr_ros.protocols import oracle_experience, plan
 
 GAMMA = 0.9
@@ -154,11 +155,15 @@ def test_a_revisited_state_takes_the_best_action_not_yet_taken_there() -> None:
     assert policy.act(np.array([[0.0]]), episodes=np.array([9]), step=0, visits=visits)[1][0] == 2.0
 
 
-def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one() -> None:
-    """The evaluation (a batch of episodes) and the live runtime (one row a call) remember alike."""
-    policy = _two_state_policy()
+@pytest.mark.parametrize('radius', [0.0, 0.3])
+def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one(radius: float) -> None:
+    """The evaluation (a batch of episodes) and the live runtime (one row a call) remember alike, bit for bit
+    and within a radius (the states then jitter as noisy sensors make them)."""
+    policy = dataclasses.replace(_two_state_policy(), revisit_radius=radius)
     rng = np.random.default_rng(5)
     walk = rng.integers(0, 2, size=(12, 20)).astype(float)  # 12 episodes' states over 20 steps
+    if radius:
+        walk += rng.normal(0.0, 0.1, walk.shape)
     ids = np.arange(12) + 40
     batch, single = Visits(), Visits()
     for t in range(20):
@@ -169,12 +174,35 @@ def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one() -> None:
     assert batch.revisits == single.revisits > 100
 
 
+def test_a_state_near_a_visited_one_is_a_revisit_within_the_radius() -> None:
+    """``revisit_radius`` r > 0: a state within r of one its episode has been in (after dividing by the look-up's
+    scale) is a revisit, and the actions taken anywhere within r of it count as tried; beyond r, or with r = 0
+    and a state that differs in any bit, a first visit."""
+    policy = dataclasses.replace(_two_state_policy(), revisit_radius=0.3)
+    visits = Visits()
+
+    def act(x: float, episode: int = 7, p: Policy = policy) -> int:
+        return int(p.act(np.array([[x]]), episodes=np.array([episode]), step=0, visits=visits)[0][0])
+
+    # all near state 0 (Q = 1, 3, 2): the first takes 1, then 0.2 (within 0.3 of 0) takes 2, then 0.1 (near both)
+    # has tried 1 and 2 and takes 0; 0.35 is within 0.3 of 0.1 and 0.2 only (tried 0 and 2): 1
+    assert [act(0.0), act(0.2), act(0.1), act(0.35)] == [1, 2, 0, 1]
+    assert act(0.7) == 0 and visits.revisits == 3           # 0.35 from the nearest: a first visit (near state 1)
+    # the scale: the same states with the look-up's scale 2 are half as far apart
+    wide = dataclasses.replace(policy, scale=np.full(1, 2.0))
+    assert [act(0.0, 8, wide), act(0.45, 8, wide)] == [1, 2]  # 0.225 apart once scaled
+    exact = _two_state_policy()
+    assert [act(0.0, 9, exact), act(1e-12, 9, exact), act(0.0, 9, exact)] == [1, 1, 2]
+    visits.forget([7])
+    assert act(0.2) == 1                                     # forgotten: a first visit
+
+
 def test_the_revisit_rule_round_trips_and_an_unknown_one_is_refused() -> None:
     policy = _two_state_policy()
     parts = (Transitions(policy.points, policy.actions, policy.backed_up, policy.points, np.zeros(6, bool)),
              policy.backed_up, policy.scale)
     assert Policy.from_parts(*parts, policy.meta()).revisit == 'next'
-    older = {k: v for k, v in policy.meta().items() if k != 'revisit'}  # a file from before: no memory
+    older = {k: v for k, v in policy.meta().items() if k not in ('revisit', 'revisit_radius')}  # before: no memory
     assert Policy.from_parts(*parts, older).revisit == 'same'
     with pytest.raises(ModelError, match="revisit 'sometimes'"):
         Policy.from_parts(*parts, dict(policy.meta(), revisit='sometimes'))
@@ -182,6 +210,18 @@ def test_the_revisit_rule_round_trips_and_an_unknown_one_is_refused() -> None:
         policy.with_explore(0.0, 'sometimes')
     copy = policy.with_explore(0.1, 'same')
     assert (copy.explore, copy.revisit, policy.revisit) == (0.1, 'same', 'next') and copy._cache is policy._cache
+    # the radius: stored, absent in older files (the exact rule), refused unless a finite number >= 0
+    near = policy.with_explore(0.0, radius=0.25)
+    assert (near.revisit, near.revisit_radius, policy.revisit_radius) == ('next', 0.25, 0.0)
+    assert Policy.from_parts(*parts, near.meta()).revisit_radius == 0.25
+    assert Policy.from_parts(*parts, older).revisit_radius == 0.0
+    assert revisit_label(near.meta()) == 'next within 0.25' and revisit_label(older) == 'same'
+    for bad in (-0.1, float('nan'), float('inf'), 'far', True, None):
+        with pytest.raises(ModelError, match=r'revisit radius .* is not a finite number >= 0'):
+            Policy.from_parts(*parts, dict(policy.meta(), revisit_radius=bad))
+        if bad is not None:  # with_explore: None keeps the radius
+            with pytest.raises(ValueError, match=r'revisit radius .* is not a finite number >= 0'):
+                policy.with_explore(0.0, radius=bad)
 
 
 def test_the_revisit_rule_is_chosen_with_the_exploration() -> None:
@@ -205,6 +245,37 @@ def test_the_revisit_rule_is_chosen_with_the_exploration() -> None:
         assert (best['revisit'], best['explore']) == want, case
         assert len(tried) == len(set(tried)) == runs, case
         assert {r for r, _ in tried} == {'same', 'next'}
+
+
+def test_the_revisit_radius_is_chosen_in_the_last_stage_and_grows() -> None:
+    """The last stage crosses the rules, the radii (for ``next`` alone: ``same`` at other radii is the same agent,
+    never run) and the exploration; a best at the largest radius doubles it up to the cap."""
+    from ppsr_ros import protocols
+
+    cfg = protocols.BestSettings(neighbours=(4,), gammas=(0.9,))
+    assert cfg.grown('revisit_radius', [0.0, 0.05, 0.1, 0.2]) == 0.4
+    assert cfg.grown('revisit_radius', [0.0, 0.4, 0.8]) is None and cfg.grown('revisit_radius', [0.0, 0.0]) is None
+    group = [[{'state': 'window', 'rewards': 'paper', 'neighbours': 4, 'gamma': 0.9}]]
+    for case, score, want, runs in (
+            ('exact wins', lambda c: 1.0 if c['revisit'] == 'next' and c['revisit_radius'] == 0.0 else 2.0,
+             ('next', 0.0, 0.0), 1 + 4 + 16),
+            ('wider wins', lambda c: -c['revisit_radius'] + c['explore'], ('next', 0.8, 0.0), 1 + 4 + 16 + 2 * 4),
+            ('no memory', lambda c: 1.0 if c['revisit'] == 'same' else 2.0, ('same', 0.0, 0.0), 1 + 4 + 16)):
+        tried: list[tuple] = []
+
+        def run(screen: bool, c: dict, tried: list = tried, score=score) -> float:  # noqa: ANN001
+            tried.append((screen, c['revisit'], c['revisit_radius'], c['explore']))
+            return score(c)
+
+        chosen, _ = protocols._staged(lambda c, screen: screen, group, cfg, run, lambda _: None)
+        assert (chosen['revisit'], chosen['revisit_radius'], chosen['explore']) == want, case
+        assert len(tried) == len(set(tried)) == runs, case
+        assert not [t for t in tried if t[1] == 'same' and t[2] != 0.0], case
+    with pytest.raises(ValueError, match='revisit_radii is empty'):
+        protocols.plan_best(None, seed=0, settings=protocols.BestSettings(revisit_radii=()))
+    with pytest.raises(ValueError, match='revisit radius -1 is not'):
+        protocols.plan_oracle('room', layout='paper', protocol='best', seed=0, traces=10, steps=2,
+                              settings=protocols.BestSettings(revisit_radii=(0.0, -1)))
 
 def test_unconverged_policy_is_refused() -> None:
     policy = value_iteration(_chain(), n_actions=2, neighbours=1, gamma=GAMMA, tol=1e-9, max_iter=3)
@@ -435,7 +506,8 @@ def test_train_help_names_the_selection_grids_and_their_growth() -> None:
     def text(v: float) -> str:
         return f'{v:g}'
 
-    for dest, values in (('neighbours', cfg.neighbours), ('gamma', cfg.gammas), ('explore', cfg.explores)):
+    for dest, values in (('neighbours', cfg.neighbours), ('gamma', cfg.gammas), ('explore', cfg.explores),
+                         ('revisit_radius', cfg.revisit_radii)):
         grid, grown = list(values), []
         while (nxt := cfg.grown(dest, grid)) is not None:
             grid.append(nxt)
@@ -443,5 +515,8 @@ def test_train_help_names_the_selection_grids_and_their_growth() -> None:
         assert 'chosen from ' + ', '.join(text(v) for v in values) in helps[dest], (dest, helps[dest])
         if dest == 'explore':   # a constant step: its size and the cap
             assert f'by {text(grown[0] - values[-1])} to {text(grown[-1])}' in helps[dest], helps[dest]
+        elif dest == 'revisit_radius':  # doubled up to the cap
+            assert all(b == 2 * a for a, b in zip([values[-1], *grown], grown, strict=False))
+            assert f'doubled to {text(grown[-1])}' in helps[dest], helps[dest]
         else:
             assert 'grown to ' + ', '.join(text(v) for v in grown) in helps[dest], (dest, helps[dest])

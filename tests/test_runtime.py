@@ -16,13 +16,14 @@ pytestmark = [pytest.mark.topic]
 MAX_STEPS = 25
 
 
-def _exploring(path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def _exploring(path: Path, tmp_path_factory: pytest.TempPathFactory, radius: float = 0.0) -> Path:
     """The model acting with exploration (a random allowed action on a quarter of the steps) and with the
-    memory of its states (``revisit='next'``), so that the live path must draw its exploration and remember
-    where it has been as the offline evaluation does, step for step."""
+    memory of its states (``revisit='next'``, within ``radius``), so that the live path must draw its
+    exploration and remember where it has been as the offline evaluation does, step for step."""
     model = load_model(path)
     model.meta['policy']['explore'] = 0.25
     model.meta['policy']['revisit'] = 'next'
+    model.meta['policy']['revisit_radius'] = radius
     return model.save(tmp_path_factory.mktemp('exploring') / f'{path.stem}_exploring.npz')
 
 
@@ -31,14 +32,16 @@ def model_path(small_room_model: Path, tmp_path_factory: pytest.TempPathFactory)
     return _exploring(small_room_model, tmp_path_factory)
 
 
-def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False, forgetful: bool = False
-             ) -> tuple[np.ndarray, np.ndarray]:
+def _offline(model_path: Path, starts: np.ndarray, *, greedy: bool = False, forgetful: bool = False,
+             exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
     model = load_model(model_path)
     policy = model.policy()
     if greedy:
         policy.explore = 0.0
     if forgetful:
         policy.revisit = 'same'
+    if exact:
+        policy.revisit_radius = 0.0
     stats, actions = evaluate_agent('belief', world='room', layout='paper', episodes=len(starts), seed=0,
                                     max_steps=MAX_STEPS, policy=policy, tracker=model.make_tracker(),
                                     record_actions=True, starts=starts)
@@ -80,7 +83,8 @@ def test_live_actions_equal_the_offline_evaluation(model_path: Path, executor, p
 
 def test_live_actions_equal_the_offline_evaluation_with_a_projected_history_map(
         projected_room_model: Path, tmp_path_factory: pytest.TempPathFactory, executor, processes) -> None:
-    path = _exploring(projected_room_model, tmp_path_factory)
+    # and the memory within a radius: a state near one the episode has been in is a revisit
+    path = _exploring(projected_room_model, tmp_path_factory, radius=0.5)
     assert 'hist_projection' in load_model(path).arrays
     _live_equals_offline(path, executor, processes, '/runtime_eq_projected')
 
@@ -90,6 +94,8 @@ def _live_equals_offline(model_path: Path, executor, processes, ns: str) -> None
     offline, success = _offline(model_path, starts)
     assert not np.array_equal(offline, _offline(model_path, starts, greedy=True)[0])  # some steps explored
     assert not np.array_equal(offline, _offline(model_path, starts, forgetful=True)[0])  # some met a state again
+    if load_model(model_path).policy().revisit_radius > 0.0:  # some met a state near one, not the same
+        assert not np.array_equal(offline, _offline(model_path, starts, exact=True)[0])
     probe, got = _collector(executor, ns)
     sim = processes.start('room_sim', '--ros-args', '-r', f'__ns:={ns}')
     await_labels(executor, probe, ns, got['gt'])

@@ -172,17 +172,21 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
     assert p['rewards'] in ('paper', 'scaled') and p['neighbours'] == 4 and p['gamma'] == 0.9
     # 3 state kinds x 2 reward schemes on the screening share, then the fixed k and gamma on all points,
-    # then 4 exploration probabilities with each revisit rule (the first, 0 without memory, is the previous
-    # run: measured once)
+    # then 4 exploration probabilities without memory and with the exact and 3 near revisit rules (the
+    # first, 0 without memory, is the previous run: measured once; 'same' is not run at other radii)
     tried = p['selection']['tried']
-    assert len(tried) == 15
-    assert [t.get('points') for t in tried] == ['screen'] * 6 + [None] * 9
-    assert [(t['revisit'], t['explore']) for t in tried[7:]] == [(r, e) for r in ('same', 'next')
-                                                                  for e in (0.0, 0.05, 0.1, 0.2)]
+    radii = (0.0, 0.05, 0.1, 0.2)
+    assert len(tried) == 7 + 4 + 4 * 4
+    assert [t.get('points') for t in tried] == ['screen'] * 6 + [None] * 21
+    explores = (0.0, 0.05, 0.1, 0.2)
+    assert [(t['revisit'], t['revisit_radius'], t['explore']) for t in tried[7:]] == (
+        [('same', 0.0, e) for e in explores] + [('next', r, e) for r in radii for e in explores])
     assert tried[7]['mean_steps'] == tried[6]['mean_steps']
     chosen = min(tried[7:], key=lambda t: t['mean_steps'])
-    assert (p['explore'], p['revisit']) == (chosen['explore'], chosen['revisit'])
-    assert (model.policy().explore, model.policy().revisit) == (p['explore'], p['revisit'])
+    assert (p['explore'], p['revisit'], p['revisit_radius']) == (chosen['explore'], chosen['revisit'],
+                                                                 chosen['revisit_radius'])
+    pol = model.policy()
+    assert (pol.explore, pol.revisit, pol.revisit_radius) == (p['explore'], p['revisit'], p['revisit_radius'])
     assert len(model.arrays['plan_actions']) == 300 * 4
     assert model.make_tracker().kind == p['state']
     assert p['selection']['settings']['state_search'] == 'screen'
@@ -191,8 +195,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
-                 '--gamma', '0.9', '--revisit', 'same')
+                 '--gamma', '0.9', '--revisit', 'next', '--revisit-radius', '0.1')
     assert each.returncode == 0, each.stderr
+    assert 'revisit next within 0.1;' in each.stdout
     q = load_model(tmp_path / 'each.npz').meta['policy']
     tried = q['selection']['tried']
     assert q['selection']['settings']['state_search'] == 'each'
@@ -200,8 +205,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     grids = {t['state']: t['mean_steps'] for t in tried[:9] if t.get('points') is None}
     assert len(grids) == 3 and q['state'] == min(grids, key=grids.get)
     assert {t['state'] for t in tried[9:]} == {q['state']}
-    assert [(t['revisit'], t['explore']) for t in tried[9:]] == [('same', e) for e in (0.0, 0.05, 0.1, 0.2)]
-    assert q['revisit'] == 'same'  # fixed on the command line: one value
+    assert [(t['revisit'], t['revisit_radius'], t['explore']) for t in tried[9:]] == [('next', 0.1, e)
+                                                                                      for e in explores]
+    assert (q['revisit'], q['revisit_radius']) == ('next', 0.1)  # fixed on the command line: one value each
     for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous'), ('revisit', 'sometimes')):
         def edit(meta: dict, key: str = key, bad: str = bad) -> None:
             meta['policy'][key] = bad
@@ -218,11 +224,19 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
         dst = _rewrite(tmp_path / 'best.npz', tmp_path / 'bad_explore.npz', meta_edit=edit_explore)
         with pytest.raises(ModelError, match=r'policy explore .* is not a probability in \[0, 1\)'):
             load_model(dst)
+    for bad in (-0.5, 'far', True):
+        def edit_radius(meta: dict, bad: object = bad) -> None:
+            meta['policy']['revisit_radius'] = bad
+            meta.pop('model_id', None)
+
+        dst = _rewrite(tmp_path / 'best.npz', tmp_path / 'bad_radius.npz', meta_edit=edit_radius)
+        with pytest.raises(ModelError, match=r'policy revisit_radius .* is not a finite number >= 0'):
+            load_model(dst)
     # the paper protocol fixes its own settings: a best-protocol setting beside it is refused
     paper = _ppsr('train', str(ROOM), '--method', 'ppsr', '--out', str(tmp_path / 'paper'), '--protocol', 'paper',
-                  '--explore', '0.1', '--revisit', 'next', '--quiet')
+                  '--explore', '0.1', '--revisit', 'next', '--revisit-radius', '0.1', '--quiet')
     assert paper.returncode == 2 and paper.stderr.count('\n') == 1, paper.stderr
-    assert '--explore, --revisit: settings of the best protocol' in paper.stderr
+    assert '--explore, --revisit, --revisit-radius: settings of the best protocol' in paper.stderr
     assert not (tmp_path / 'paper.npz').exists()
 
 

@@ -46,6 +46,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def _model_info(path: Path) -> int:
     from ppsr_ros.model import load_model
+    from ppsr_ros.planning import revisit_label
 
     model = load_model(path)
     m = model.meta
@@ -71,7 +72,8 @@ def _model_info(path: Path) -> int:
         p = m['policy']
         print(f'policy:    {p.get("protocol", "paper")} protocol, state {p.get("state", "recursive")}, rewards '
               f'{p.get("rewards", "paper")}, k {p["neighbours"]}, gamma {p["gamma"]}, '
-              f'explore {p.get("explore", 0.0):g}, revisit {p.get("revisit", "same")}, '
+              f'explore {p.get("explore", 0.0):g}, '
+              f'revisit {revisit_label(p)}, '
               f'{len(a["plan_actions"])} belief-point transitions')
     print(f'created:   {m["created"]}, training took {t["seconds"]:.1f} s')
     return 0

@@ -1,0 +1,152 @@
+"""The near-revisit rule (``revisit_radius``) against the exact one, with and without sensor noise (no rclpy).
+
+    python scripts/revisit_radius.py --world room --methods ppsr spectral --seeds 0 1 2 --noise 0 4 \
+        --out results/evaluation/revisit_radius
+    python scripts/revisit_radius.py --summarise results/evaluation/revisit_radius
+
+For each world, method and training seed: a model at d = ``--dim`` learned from ``--traces`` simulated
+traces of 7 steps (uniform random starts and actions, paper V-B; the same sizes as
+``reproduce_paper.py``'s models, which learn from recorded bags of that walk), planned by the ``best``
+protocol as ``ppsr train`` plans by default (``--state-search`` aside), so that its last stage chooses
+the revisit rule, the radius and the exploration on the selection starts (seed 1000 + seed). Then, on
+``--episodes`` reported starts of seed ``100 + seed`` (never a selection start), at each sensor noise
+of ``--noise``: the chosen policy, and the choice the same selection makes among the exact rules alone
+(radius 0: the protocol before the radius), paired start for start (95 % bootstrap interval over the
+starts, and over the seeds with the starts resampled within each), with the exact optimum on the first
+``--optimum-starts`` starts for the ratio. The selection always runs at the world's default noise (the
+room's 0); a noise other than that is what a camera the selection did not see does to the choice.
+
+Writes ``<out>/<world>_<method>_seed<s>.json`` (a finished one is kept: rerunning resumes) and
+``<out>/README.md``. Models are not kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from paired_cells import interval  # noqa: E402  (this folder: the bootstrap both scripts report)
+
+from ppsr_ros.evaluation import evaluate_agent, optimal_row, simulate_traces  # noqa: E402
+from ppsr_ros.protocols import SELECT_SEED, STATE_SEARCHES, BestSettings, plan_best  # noqa: E402
+from ppsr_ros.states import StateTracker  # noqa: E402
+from ppsr_ros.training import train_model  # noqa: E402
+from ppsr_ros.worlds import get_world  # noqa: E402
+
+
+def _exact_choice(tried: list[dict]) -> dict:
+    """The last stage's best row among the exact rules (radius 0), the first of equals as the protocol keeps."""
+    last = [t for t in tried if 'revisit' in t and t.get('revisit_radius', 0.0) == 0.0]
+    return min(last, key=lambda t: t['mean_steps'])
+
+
+def run_cell(world: str, method: str, seed: int, args: argparse.Namespace) -> dict:
+    started = time.monotonic()
+    traces = simulate_traces(world, args.traces, 7, layout='paper', seed=seed)
+    model = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout='paper', protocol=None)
+    cfg = BestSettings(state_search=args.state_search, select_episodes=args.select_episodes)
+    _, policy, info = plan_best(model, seed=seed, settings=cfg)
+    tried = info['selection']['tried']
+    exact = _exact_choice(tried)
+    exact_policy = policy.with_explore(exact['explore'], exact['revisit'], 0.0)
+    w = get_world(world)
+    opt, opt_steps = optimal_row(world, layout='paper', episodes=args.episodes, seed=100 + seed,
+                                 max_steps=w.max_steps, count=args.optimum_starts)
+    cell = {'world': world, 'method': method, 'seed': seed, 'dim': args.dim, 'traces': args.traces,
+            'episodes': args.episodes, 'eval_seed': 100 + seed, 'select_seed': SELECT_SEED + seed,
+            'state': info['state'], 'rewards': info['rewards'], 'neighbours': policy.neighbours, 'gamma': policy.gamma,
+            'chosen': {'revisit': policy.revisit, 'revisit_radius': policy.revisit_radius, 'explore': policy.explore},
+            'exact_choice': {k: exact[k] for k in ('revisit', 'explore', 'mean_steps')},
+            'selection_last_stage': [t for t in tried if 'revisit' in t],
+            'optimum': {'mean_steps': opt['mean_steps'], 'starts': opt['starts']}, 'runs': []}
+    noises = [None] if world == 'pen' else args.noise  # the pen: its taxels' own noise
+    for noise in noises:
+        for name, pol in (('chosen', policy), ('exact', exact_policy)):
+            stats, _ = evaluate_agent('belief', world=world, layout='paper', episodes=args.episodes, seed=100 + seed,
+                                      max_steps=w.max_steps, policy=pol, noise=noise,
+                                      tracker=StateTracker.from_model(model, info['state']))
+            n = len(opt_steps)
+            cell['runs'].append({'agent': name, 'noise': noise, 'mean_steps': float(stats.steps.mean()),
+                                 'success_rate': float(stats.success.mean()),
+                                 'ratio_to_optimal': float(stats.steps[:n].mean() / opt_steps.mean()),
+                                 'steps': stats.steps.tolist()})
+    cell['seconds'] = time.monotonic() - started
+    return cell
+
+
+def summarise(out: Path) -> str:
+    cells = [json.loads(p.read_text()) for p in sorted(out.glob('*_seed*.json'))]
+    lines = ['# The near-revisit rule against the exact one', '',
+             'Made by `python scripts/revisit_radius.py` (its docstring says how). Each row: one model; '
+             '"chosen" is what the `best` protocol chose with the radius on its grid, "exact" what the same '
+             'selection chose among the exact rules (radius 0); both on the same reported starts.', '',
+             '| world | method | seed | noise | chosen (rule, radius, ε) | exact choice (rule, ε) | chosen: steps / '
+             'success / x opt | exact: steps / success / x opt | chosen − exact (95 %) |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    pooled: dict[tuple[str, str, str], list[np.ndarray]] = {}
+    for c in cells:
+        ch, ex = c['chosen'], c['exact_choice']
+        for noise in dict.fromkeys(r['noise'] for r in c['runs']):
+            runs = {r['agent']: r for r in c['runs'] if r['noise'] == noise}
+            a, b = runs['chosen'], runs['exact']
+            diff = np.asarray(a['steps'], float) - np.asarray(b['steps'], float)
+            mean, lo, hi = interval([diff])
+            label = 'the taxels\' own' if noise is None else f'{noise:g}'
+            pooled.setdefault((c['world'], c['method'], label), []).append(diff)
+            lines.append(f"| {c['world']} | {c['method']} | {c['seed']} | {label} | {ch['revisit']}, "
+                         f"{ch['revisit_radius']:g}, {ch['explore']:g} | {ex['revisit']}, {ex['explore']:g} | "
+                         f"{a['mean_steps']:.2f} / {100 * a['success_rate']:.1f} % / {a['ratio_to_optimal']:.2f} | "
+                         f"{b['mean_steps']:.2f} / {100 * b['success_rate']:.1f} % / {b['ratio_to_optimal']:.2f} | "
+                         f"{mean:+.2f} ({lo:+.2f} .. {hi:+.2f}) |")
+    lines += ['', 'Over the seeds (starts resampled within each seed):', '',
+              '| world | method | noise | seeds | chosen − exact (95 %) |', '| --- | --- | --- | --- | --- |']
+    for (world, method, label), diffs in pooled.items():
+        mean, lo, hi = interval(diffs)
+        lines.append(f'| {world} | {method} | {label} | {len(diffs)} | {mean:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
+    return '\n'.join(lines) + '\n'
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--world', choices=['room', 'pen'], default='room')
+    parser.add_argument('--methods', nargs='+', choices=['ppsr', 'spectral'], default=['ppsr', 'spectral'])
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
+    parser.add_argument('--noise', type=float, nargs='+', default=[0.0, 4.0],
+                        help='room: pixel noise (uint8 units) of the reported runs (default 0 4)')
+    parser.add_argument('--episodes', type=int, default=10000)
+    parser.add_argument('--optimum-starts', type=int, default=1000)
+    parser.add_argument('--dim', type=int, default=5)
+    parser.add_argument('--traces', type=int, default=5000)
+    parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes)
+    parser.add_argument('--state-search', choices=STATE_SEARCHES, default=BestSettings.state_search)
+    parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'evaluation' / 'revisit_radius')
+    parser.add_argument('--summarise', type=Path, default=None, metavar='FOLDER',
+                        help='only rebuild FOLDER/README.md from its cells')
+    args = parser.parse_args()
+    if args.summarise is not None:
+        (args.summarise / 'README.md').write_text(summarise(args.summarise))
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for method in args.methods:
+        for seed in args.seeds:
+            path = args.out / f'{args.world}_{method}_seed{seed}.json'
+            if path.exists():
+                print(f'{path}: kept', flush=True)
+                continue
+            cell = run_cell(args.world, method, seed, args)
+            path.write_text(json.dumps(cell))
+            print(f'{path}: {cell["seconds"]:.0f} s, chosen {cell["chosen"]}', flush=True)
+    (args.out / 'README.md').write_text(summarise(args.out))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
