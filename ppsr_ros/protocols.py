@@ -14,13 +14,15 @@
     {4, 10} x gamma in {0.9, 0.95} on all of them; the state kind whose grid did best; then the
     exploration probability in {0, 0.05, 0.1, 0.2} (a uniformly random allowed action instead of
     the greedy one, :mod:`ppsr_ros.planning`) crossed with the revisit rule (``same``, or ``next``: at a
-    state the episode has been in, the best allowed action not yet taken there; the first of equal
-    figures, ``same``, is kept). ``state_search='screen'`` (the default until
+    state the episode has been in, the best allowed action not yet taken there) and, for ``next``, its
+    radius in {0, 0.05, 0.1, 0.2} (how near a visited state counts as this one, in the look-up's scaled
+    units; 0: bit for bit); the first of equal figures, ``same``, is kept. ``state_search='screen'`` (the default until
     2026-12-20) chooses the state kind with its rewards on the screen and searches the winner's grid
     alone (about two thirds of the time), but at k = 4 the screen can prefer a state that loses once
     k grows (``results/evaluation/state_search/``).
     A grid whose best value is its last grows past it (k doubles up to 40, 1 - gamma halves while
-    gamma stays <= 0.99, the exploration steps on by its last step up to 0.5) until the best is
+    gamma stays <= 0.99, the exploration steps on by its last step up to 0.5, the radius doubles up to
+    0.8) until the best is
     inside it or the cap is reached: a search that stops at its own edge has not found the best. A
     grid of one value is a fixed setting and never grows (the revisit rules never do). The oracle gets the same
     budget and the same selection (rewards on the screening share, then k and gamma, then exploration and the

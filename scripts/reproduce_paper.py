@@ -94,11 +94,21 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings, learned: PsrMode
     if proto == 'paper':
         return True
     sel = p.get('selection') or {}
-    # none: an older selection; no state_search: planned before it, on the screen; no revisits: without memory
+    # none: an older selection; no state_search: planned before it, on the screen; no revisits: without memory;
+    # no radii: the exact rule alone
     settings = sel.get('settings')
     return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
         and sel.get('screen') == best.screen and settings is not None \
-        and {'state_search': 'screen', 'revisits': ['same'], **settings} == best.record()
+        and _searched({'state_search': 'screen', 'revisits': ['same'], 'revisit_radii': [0.0],
+                       'max_revisit_radius': best.max_revisit_radius, **settings}) == _searched(best.record())
+
+
+def _searched(record: dict) -> dict:
+    """A selection's settings as far as they decide what it measures: without the memory (``revisits`` of
+    ``same`` alone) its radii are never run."""
+    if record.get('revisits') == ['same']:
+        return {k: v for k, v in record.items() if k not in ('revisit_radii', 'max_revisit_radius')}
+    return record
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
@@ -123,7 +133,8 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
         for proto in args.protocols:
             t = time.monotonic()
             best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes,
-                                state_search=args.state_search, revisits=tuple(args.revisits))
+                                state_search=args.state_search, revisits=tuple(args.revisits),
+                                revisit_radii=tuple(args.revisit_radii))
             name = f'{method}_{proto}_seed{seed}'
             planned = out_dir / 'models' / f'{task}_{name}.npz'
             if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best, learned):
@@ -169,6 +180,10 @@ def main() -> None:
     parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=list(BestSettings.revisits),
                         help='best: what a step may do at a state its episode has been in, chosen with the explore '
                              f'({" ".join(BestSettings.revisits)}; "same" alone: no memory, as before 2026-12-20)')
+    parser.add_argument('--revisit-radii', type=float, nargs='+', default=list(BestSettings.revisit_radii),
+                        help='best: with revisit next, how near a visited state counts as this one, chosen with the '
+                             f'rule ({" ".join(f"{r:g}" for r in BestSettings.revisit_radii)}; 0 alone: bit for bit, '
+                             'as before 2026-12-22)')
     parser.add_argument('--reuse-models', action='store_true',
                         help='load the models kept in <out>/models/ (learned; planned with the same protocol and '
                              'budget) instead of making them again')

@@ -60,10 +60,12 @@ def plan(args: argparse.Namespace) -> int:
     learned = load_model(args.learned)
     name = f'{args.model}_seed{seed}'
     made = cell['policies'][name]  # the cell's budget: its belief points and selection starts
-    # the cell's budget, and its revisit rules (a cell from before the rule: none, 'same')
-    revisits = tuple(cell['selection'][name].get('settings', {}).get('revisits', ['same']))
+    # the cell's budget, and its revisit rules and radii (a cell from before the rule: 'same'; before the radius: 0)
+    searched = cell['selection'][name].get('settings', {})
     cfg = BestSettings(states=(args.state,), traces=int(made['plan_traces']), steps=int(made['plan_steps']),
-                       select_episodes=int(cell['selection'][name]['episodes']), revisits=revisits)
+                       select_episodes=int(cell['selection'][name]['episodes']),
+                       revisits=tuple(searched.get('revisits', ['same'])),
+                       revisit_radii=tuple(searched.get('revisit_radii', [0.0])))
     experience, policy, info = plan_best(learned, seed=seed, settings=cfg, report=lambda line: print(line, flush=True))
     model = copy.deepcopy(learned)
     model.attach_policy(experience, policy, **info)

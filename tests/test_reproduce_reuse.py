@@ -38,3 +38,11 @@ def test_a_kept_plan_is_reused_only_from_its_own_learned_model(small_room_model:
     del older.meta['policy']['selection']['settings']['state_search']
     assert reproduce_paper._same_plan(older, 'best', screen, older)
     assert not reproduce_paper._same_plan(older, 'best', best, older)
+    # a record from before the radius searched the exact rule alone; without the memory no radius is ever run
+    before = load_model(small_room_model)
+    for key in ('revisit_radii', 'max_revisit_radius'):
+        del before.meta['policy']['selection']['settings'][key]
+    assert reproduce_paper._same_plan(before, 'best', BestSettings(**SMALL_BEST, revisit_radii=(0.0,)), before)
+    assert not reproduce_paper._same_plan(before, 'best', best, before)
+    before.meta['policy']['selection']['settings']['revisits'] = ['same']
+    assert reproduce_paper._same_plan(before, 'best', BestSettings(**SMALL_BEST, revisits=('same',)), before)
