@@ -11,8 +11,9 @@ With a ``window``-state model a second row says what the fixed summation order c
 episodes once more with the history kernel's product by BLAS (numpy's matrix product, float64:
 the same state to rounding, but not summed in the order one live row is, so the live path would no
 longer equal a batch row bit for bit), and how many episodes then take any other action. A third
-row runs the same episodes with the other revisit rule (``same`` / ``next``, :class:`ppsr_ros.planning.Visits`):
-what the memory of the visited states costs (or saves) in time, and in steps.
+and fourth row run the same episodes with the other revisit rules (``same``, ``next`` bit for bit and
+``next`` within a radius: the model's own, or 0.1; :class:`ppsr_ros.planning.Visits`): what the memory of
+the visited states costs (or saves) in time, and in steps.
 """
 
 from __future__ import annotations
@@ -77,7 +78,11 @@ def main() -> None:
         'stages_s': _stages(stages)}]
     if model.state_kind == 'window':
         rows.append(blas_row(model, common, taken, agent_s, floor_s))
-    rows.append(revisit_row(model, common, stats.steps, agent_s, floor_s))
+    policy = model.policy()
+    own = (policy.revisit, policy.revisit_radius)
+    for rule in (('same', 0.0), ('next', 0.0), ('next', policy.revisit_radius or 0.1)):
+        if rule != own:
+            rows.append(revisit_row(model, common, rule, stats.steps, agent_s, floor_s))
     write('evaluation_time', rows)
 
 
@@ -131,16 +136,19 @@ def blas_row(model, common: dict, taken: np.ndarray, exact_s: float, floor_s: fl
             'stages_s': _stages(stages)}
 
 
-def revisit_row(model, common: dict, steps: np.ndarray, own_s: float, floor_s: float) -> dict:  # noqa: ANN001
-    """The same episodes with the other revisit rule: its time, its stages and its mean steps."""
+def revisit_row(model, common: dict, rule: tuple[str, float], steps: np.ndarray, own_s: float,  # noqa: ANN001
+                floor_s: float) -> dict:
+    """The same episodes with another revisit rule and radius: its time, its stages and its mean steps."""
+    from ppsr_ros.planning import revisit_label
+
     policy = model.policy()
-    other = {'same': 'next', 'next': 'same'}[policy.revisit]
+    other = policy.with_explore(policy.explore, *rule)
     stages: dict[str, float] = {}
     t = time.perf_counter()
-    stats, _ = evaluate_agent('belief', policy=policy.with_explore(policy.explore, other),
-                              tracker=model.make_tracker(), timings=stages, **common)
+    stats, _ = evaluate_agent('belief', policy=other, tracker=model.make_tracker(), timings=stages, **common)
     took = time.perf_counter() - t
-    return {'figure': f'the same evaluation with revisit {other} (the model\'s: {policy.revisit}, {own_s:.1f} s): '
+    return {'figure': f'the same evaluation with revisit {revisit_label(other.meta())} (the model\'s: '
+                      f'{revisit_label(policy.meta())}, {own_s:.1f} s): '
                       f'{stats.steps.mean():.2f} mean steps against {steps.mean():.2f}',
             'unit': 's', 'median': took, 'floor': floor_s, 'floor_what': FLOOR_WHAT,
             'ratio_to_floor': took / floor_s, 'target': '<= 30 s for 10,000 episodes',
