@@ -37,7 +37,7 @@ from paired_cells import interval  # noqa: E402  (this folder: the bootstrap bot
 
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import PsrModel, load_model  # noqa: E402
-from ppsr_ros.planning import REVISITS  # noqa: E402
+from ppsr_ros.planning import REVISITS, revisit_label  # noqa: E402
 from ppsr_ros.protocols import STATE_SEARCHES, BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
@@ -350,8 +350,9 @@ def summarise(folder: Path = OUT) -> None:
 
 
 def _memory(agent: dict) -> tuple[str, ...]:
-    """``('revisit next',)`` for an agent that remembers its states, else nothing (the cells before it had none)."""
-    return (f'revisit {agent["revisit"]}',) if agent.get('revisit', 'same') != 'same' else ()
+    """``('revisit next',)`` (``'revisit next within R'``) for an agent that remembers its states, else nothing
+    (the cells before it had none)."""
+    return (f'revisit {revisit_label(agent)}',) if agent.get('revisit', 'same') != 'same' else ()
 
 
 def _made_by(runs: list[dict]) -> str:
