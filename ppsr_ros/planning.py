@@ -111,9 +111,10 @@ class Visits:
                scale: FloatArray | None = None) -> int:
         """The allowed-action index to take at ``state`` (``q``: the allowed actions' values), where a
         first visit takes ``first``; the choice is remembered. ``radius`` > 0: a state within ``radius``
-        of one the episode has been in, after dividing by ``scale``, is a revisit of it."""
+        of one the episode has been in, after dividing by ``scale`` (when given), is a revisit of it."""
         if radius > 0.0:
-            x = np.asarray(state, np.float64).reshape(-1) / scale
+            x = np.asarray(state, np.float64).reshape(-1)
+            x = x if scale is None else x / scale
             mask = self._near_mask(episode, x, radius)
         else:
             seen = self._taken.setdefault(episode, {})
