@@ -36,7 +36,8 @@ from numba.core import config
 from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
-__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'neighbours', 'q_values']
+__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'near_mask', 'neighbours',
+           'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -405,6 +406,23 @@ def filter_rows(e: np.ndarray, totals: np.ndarray, ops_flat: np.ndarray, actions
     run = _filter_parallel if len(beliefs) > 64 else _filter_serial
     run(e, totals, ops_flat, actions, beliefs, beta_inf, initial, inf_norm, out, bad)
     return out, bad
+
+
+# -- the memory of the visited states (the near-revisit rule) -------------------------------------
+@nb.njit(**_JIT)
+def near_mask(states, actions, n, x, radius2):  # noqa: ANN001, ANN201
+    """The bitmask of the actions taken at the first ``n`` of an episode's ``states`` within squared distance
+    ``radius2`` of ``x`` (0: none), each squared distance summed coordinate by coordinate
+    (:class:`ppsr_ros.planning.Visits`: the near-revisit rule, the same for a live row and a batch row)."""
+    mask = 0
+    for i in range(n):
+        d2 = 0.0
+        for c in range(x.shape[0]):
+            diff = states[i, c] - x[c]
+            d2 += diff * diff
+        if d2 <= radius2:
+            mask |= 1 << actions[i]
+    return mask
 
 
 # -- k-NN look-up over merged belief points ------------------------------------------------------

@@ -138,14 +138,8 @@ class Visits:
         entry = self._near.get(episode)
         if entry is None:
             entry = self._near[episode] = [np.empty((8, len(x))), np.empty(8, np.int64), 0]
-        states, actions, n = entry
-        if n == 0:
-            return None
-        d2 = ((states[:n] - x) ** 2).sum(axis=1)
-        hit = actions[:n][d2 <= radius * radius]
-        if not len(hit):
-            return None
-        return int(np.bitwise_or.reduce(np.left_shift(1, hit)))
+        mask = _kernels.near_mask(entry[0], entry[1], entry[2], x, radius * radius)  # compiled: 17 against 1 us
+        return mask or None
 
     def _remember_near(self, episode: int, x: FloatArray, j: int) -> None:
         entry = self._near[episode]
