@@ -111,6 +111,34 @@ def summarise(out: Path) -> str:
     for (world, method, label), diffs in pooled.items():
         mean, lo, hi = interval(diffs)
         lines.append(f'| {world} | {method} | {label} | {len(diffs)} | {mean:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
+    means: dict[tuple[str, str, str, str], list[dict]] = {}
+    for c in cells:
+        for r in c['runs']:
+            label = 'the taxels\' own' if r['noise'] is None else f"{r['noise']:g}"
+            means.setdefault((c['world'], c['method'], label, r['agent']), []).append(r)
+    lines += ['', 'Means over the seeds (min..max of the seeds):', '',
+              '| world | method | noise | agent | steps | success | x optimum |',
+              '| --- | --- | --- | --- | --- | --- | --- |']
+    for (world, method, label, agent), runs in means.items():
+        def cell(key: str, scale: float = 1.0, unit: str = '', runs: list = runs) -> str:
+            v = [scale * r[key] for r in runs]
+            return f'{np.mean(v):.2f}{unit} ({min(v):.2f}..{max(v):.2f})'
+        lines.append(f"| {world} | {method} | {label} | {agent} | {cell('mean_steps')} | "
+                     f"{cell('success_rate', 100.0, ' %')} | {cell('ratio_to_optimal')} |")
+    # P-PSR against spectral on the same starts (both evaluated on seed 100 + seed), each as chosen
+    steps = {(c['world'], c['method'], c['seed'], r['noise']): np.asarray(r['steps'], float)
+             for c in cells for r in c['runs'] if r['agent'] == 'chosen'}
+    pairs: dict[tuple[str, object], list[np.ndarray]] = {}
+    for (world, method, seed, noise), ppsr in steps.items():
+        if method == 'ppsr' and (world, 'spectral', seed, noise) in steps:
+            pairs.setdefault((world, noise), []).append(ppsr - steps[(world, 'spectral', seed, noise)])
+    if pairs:
+        lines += ['', 'P-PSR − spectral, each as chosen, paired over the same starts and seeds:', '',
+                  '| world | noise | seeds | P-PSR − spectral (95 %) |', '| --- | --- | --- | --- |']
+        for (world, noise), diffs in pairs.items():
+            mean, lo, hi = interval(diffs)
+            label = 'the taxels\' own' if noise is None else f'{noise:g}'
+            lines.append(f'| {world} | {label} | {len(diffs)} | {mean:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
     return '\n'.join(lines) + '\n'
 
 
