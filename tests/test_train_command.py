@@ -208,29 +208,18 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert [(t['revisit'], t['revisit_radius'], t['explore']) for t in tried[9:]] == [('next', 0.1, e)
                                                                                       for e in explores]
     assert (q['revisit'], q['revisit_radius']) == ('next', 0.1)  # fixed on the command line: one value each
-    for key, bad in (('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous'), ('revisit', 'sometimes')):
-        def edit(meta: dict, key: str = key, bad: str = bad) -> None:
+    # every policy field out of range: refused in one line naming the field and the value
+    refused = [(key, bad, f'{bad!r} is not one of') for key, bad in (
+        ('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous'), ('revisit', 'sometimes'))]
+    refused += [('explore', bad, r'.* is not a probability in \[0, 1\)') for bad in (1.0, -0.1, 'often')]
+    refused += [('revisit_radius', bad, '.* is not a finite number >= 0') for bad in (-0.5, 'far', True)]
+    for key, bad, refusal in refused:
+        def edit(meta: dict, key: str = key, bad: object = bad) -> None:
             meta['policy'][key] = bad
             meta.pop('model_id', None)
 
         dst = _rewrite(tmp_path / 'best.npz', tmp_path / f'bad_{key}.npz', meta_edit=edit)
-        with pytest.raises(ModelError, match=f'policy {key} {bad!r} is not one of'):
-            load_model(dst)
-    for bad in (1.0, -0.1, 'often'):
-        def edit_explore(meta: dict, bad: object = bad) -> None:
-            meta['policy']['explore'] = bad
-            meta.pop('model_id', None)
-
-        dst = _rewrite(tmp_path / 'best.npz', tmp_path / 'bad_explore.npz', meta_edit=edit_explore)
-        with pytest.raises(ModelError, match=r'policy explore .* is not a probability in \[0, 1\)'):
-            load_model(dst)
-    for bad in (-0.5, 'far', True):
-        def edit_radius(meta: dict, bad: object = bad) -> None:
-            meta['policy']['revisit_radius'] = bad
-            meta.pop('model_id', None)
-
-        dst = _rewrite(tmp_path / 'best.npz', tmp_path / 'bad_radius.npz', meta_edit=edit_radius)
-        with pytest.raises(ModelError, match=r'policy revisit_radius .* is not a finite number >= 0'):
+        with pytest.raises(ModelError, match=f'policy {key} {refusal}'):
             load_model(dst)
     # the paper protocol fixes its own settings: a best-protocol setting beside it is refused
     paper = _ppsr('train', str(ROOM), '--method', 'ppsr', '--out', str(tmp_path / 'paper'), '--protocol', 'paper',
