@@ -2,6 +2,7 @@
 
     python scripts/revisit_radius.py --world room --methods ppsr spectral --seeds 0 1 2 --noise 0 4 \
         --out results/evaluation/revisit_radius
+    python scripts/revisit_radius.py --world room --layout swapped --methods ppsr ...  # the other room layout
     python scripts/revisit_radius.py --summarise results/evaluation/revisit_radius
 
 For each world, method and training seed: a model at d = ``--dim`` learned from ``--traces`` simulated
@@ -50,17 +51,19 @@ def _exact_choice(tried: list[dict]) -> dict:
 
 def run_cell(world: str, method: str, seed: int, args: argparse.Namespace) -> dict:
     started = time.monotonic()
-    traces = simulate_traces(world, args.traces, 7, layout='paper', seed=seed)
-    model = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout='paper', protocol=None)
+    traces = simulate_traces(world, args.traces, 7, layout=args.layout, seed=seed)
+    model = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=args.layout,
+                        protocol=None)
     cfg = BestSettings(state_search=args.state_search, select_episodes=args.select_episodes)
     _, policy, info = plan_best(model, seed=seed, settings=cfg)
     tried = info['selection']['tried']
     exact = _exact_choice(tried)
     exact_policy = policy.with_explore(exact['explore'], exact['revisit'], 0.0)
     w = get_world(world)
-    opt, opt_steps = optimal_row(world, layout='paper', episodes=args.episodes, seed=100 + seed,
+    opt, opt_steps = optimal_row(world, layout=args.layout, episodes=args.episodes, seed=100 + seed,
                                  max_steps=w.max_steps, count=args.optimum_starts)
-    cell = {'world': world, 'method': method, 'seed': seed, 'dim': args.dim, 'traces': args.traces,
+    cell = {'world': world, 'layout': args.layout, 'method': method, 'seed': seed, 'dim': args.dim,
+            'traces': args.traces,
             'episodes': args.episodes, 'eval_seed': 100 + seed, 'select_seed': SELECT_SEED + seed,
             'state': info['state'], 'rewards': info['rewards'], 'neighbours': policy.neighbours, 'gamma': policy.gamma,
             'chosen': {'revisit': policy.revisit, 'revisit_radius': policy.revisit_radius, 'explore': policy.explore},
@@ -70,8 +73,8 @@ def run_cell(world: str, method: str, seed: int, args: argparse.Namespace) -> di
     noises = [None] if world == 'pen' else args.noise  # the pen: its taxels' own noise
     for noise in noises:
         for name, pol in (('chosen', policy), ('exact', exact_policy)):
-            stats, _ = evaluate_agent('belief', world=world, layout='paper', episodes=args.episodes, seed=100 + seed,
-                                      max_steps=w.max_steps, policy=pol, noise=noise,
+            stats, _ = evaluate_agent('belief', world=world, layout=args.layout, episodes=args.episodes,
+                                      seed=100 + seed, max_steps=w.max_steps, policy=pol, noise=noise,
                                       tracker=StateTracker.from_model(model, info['state']))
             n = len(opt_steps)
             cell['runs'].append({'agent': name, 'noise': noise, 'mean_steps': float(stats.steps.mean()),
@@ -84,6 +87,8 @@ def run_cell(world: str, method: str, seed: int, args: argparse.Namespace) -> di
 
 def summarise(out: Path) -> str:
     cells = [json.loads(p.read_text()) for p in sorted(out.glob('*_seed*.json'))]
+    for c in cells:  # the room's other layout is a world of its own in the tables
+        c['world'] += f" ({c['layout']})" if c.get('layout', 'paper') != 'paper' else ''
     lines = ['# The near-revisit rule against the exact one', '',
              'Made by `python scripts/revisit_radius.py` (its docstring says how). Each row: one model; '
              '"chosen" is what the `best` protocol chose with the radius on its grid, "exact" what the same '
@@ -145,6 +150,7 @@ def summarise(out: Path) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--world', choices=['room', 'pen'], default='room')
+    parser.add_argument('--layout', choices=['paper', 'swapped'], default='paper', help='room layout (paper)')
     parser.add_argument('--methods', nargs='+', choices=['ppsr', 'spectral'], default=['ppsr', 'spectral'])
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--noise', type=float, nargs='+', default=[0.0, 4.0],
@@ -165,7 +171,8 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for method in args.methods:
         for seed in args.seeds:
-            path = args.out / f'{args.world}_{method}_seed{seed}.json'
+            task = args.world if args.layout == 'paper' else f'{args.world}-{args.layout}'
+            path = args.out / f'{task}_{method}_seed{seed}.json'
             if path.exists():
                 print(f'{path}: kept', flush=True)
                 continue
