@@ -138,7 +138,8 @@ class Visits:
         entry = self._near.get(episode)
         if entry is None:
             entry = self._near[episode] = [np.empty((8, len(x))), np.empty(8, np.int64), 0]
-        mask = _kernels.near_mask(entry[0], entry[1], entry[2], x, radius * radius)  # compiled: 17 against 1 us
+        # compiled: as numpy calls a step took 50 against 7.8 us (both cores busy)
+        mask = _kernels.near_mask(entry[0], entry[1], entry[2], x, radius * radius)
         return mask or None
 
     def _remember_near(self, episode: int, x: FloatArray, j: int) -> None:
