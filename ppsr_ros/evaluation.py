@@ -37,10 +37,12 @@ def make_env(world: str, n: int, *, layout: str = 'paper', seed: int = 0, noise:
     return get_world(world).make_env(n, layout=layout, seed=seed, noise=noise)
 
 
-def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', seed: int = 0) -> Traces:
-    """``n`` independent traces of ``length`` uniform random actions from uniform random starts (paper V-B)."""
+def simulate_traces(world: str, n: int, length: int, *, layout: str = 'paper', seed: int = 0,
+                    noise: float | None = None) -> Traces:
+    """``n`` independent traces of ``length`` uniform random actions from uniform random starts (paper V-B),
+    seen with sensor noise ``noise`` (the world's default when None)."""
     w = get_world(world)
-    env = w.make_env(n, layout=layout, seed=seed)
+    env = w.make_env(n, layout=layout, seed=seed, noise=noise)
     rng = np.random.default_rng(seed + 7)
     obs = [env.observe().reshape(n, -1) / w.obs_scale]
     states = [env.poses.copy()]
@@ -233,7 +235,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
                    layout: str | None = None, subsets: bool | Collection[str] = False,
                    optimum_starts: int | None = 500, keep_steps: bool = False,
                    report: Callable[[dict[str, Any]], None] | None = None, runner: Any = None,
-                   shares: int = 1) -> dict[str, Any]:
+                   shares: int = 1, noise: float | None = None) -> dict[str, Any]:
     """The closed-loop evaluation of some models (``(name, PsrModel)`` pairs) on the same starts.
 
     Rows: the exact optimum (on the first ``optimum_starts`` starts; every row's ``ratio_to_optimal``
@@ -246,7 +248,9 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     same per-start outcomes as in one process. With ``subsets``: every coordinate
     subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many),
     and the best one is reported on these episodes as another row. ``subsets`` may name the models
-    to do this for (default: all or none).
+    to do this for (default: all or none). ``noise``: the sensors' noise of every episode (the world's
+    default when None). The goal is judged on the image as the robot sees it, so at a noise a start at the
+    goal's edge can end a step sooner or later for any agent; the optimum is the noiseless one.
 
     Raises:
         PpsrError: for models of different worlds, without a policy, or with an unconverged one.
@@ -264,7 +268,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         if not m.has_policy:
             raise PpsrError(f'{name}: has no policy (trained with --no-plan)')
         m.policy().require_converged()
-    common = dict(world=world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps)
+    common = dict(world=world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps, noise=noise)
     rows: list[dict[str, Any]] = []
     selections: dict[str, Any] = {}
     started = time.monotonic()
@@ -333,7 +337,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
             protocol=proto, state=state,
             selected_on={'seed': seed + SELECT_SEED, 'episodes': select['episodes'], 'mean_steps': best[0]})
     return {'world': world, 'layout': layout, 'episodes': episodes, 'max_steps': max_steps, 'seed': seed,
-            'optimum_starts': n_opt, 'agents': rows, 'subset_selection': selections,
+            'noise': noise, 'optimum_starts': n_opt, 'agents': rows, 'subset_selection': selections,
             'seconds': time.monotonic() - started}
 
 

@@ -50,7 +50,8 @@ from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
 from sim_nodes.streams import counter_integers, counter_uniform, counter_word, stream_key
 
-__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'check_radius', 'revisit_label', 'value_iteration']
+__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'check_radius', 'finite_nonnegative', 'noise_label',
+           'revisit_label', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
 LOOKUP = 'knn-merged-repeats-index-ties'
@@ -355,19 +356,41 @@ def revisit_label(policy: Mapping[str, Any]) -> str:
     return f'{revisit} within {radius:g}' if revisit == 'next' and radius > 0.0 else revisit
 
 
+def noise_label(policy: Mapping[str, Any]) -> str:
+    """How a report names the sensor noise a ``best`` policy was planned for (from its meta): nothing for the
+    world's default."""
+    settings = policy.get('selection', {}).get('settings', {}) if isinstance(policy.get('selection'), dict) else {}
+    noise = settings.get('noise') if isinstance(settings, dict) else None
+    if noise is None:
+        return ''
+    try:  # the record is informational (never acted on): a damaged one is shown, not refused
+        return f', planned for sensor noise {finite_nonnegative(noise, "noise"):g}'
+    except ValueError:
+        return f', planned for sensor noise {noise!r:.20} (not a number)'
+
+
+def finite_nonnegative(value: object, what: str) -> float:
+    """``value`` as a float, refused unless it is a finite number >= 0 (a bool is not a number here).
+
+    Raises:
+        ValueError: naming ``what`` and saying what it was.
+    """
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = float('nan')
+    if isinstance(value, bool) or not np.isfinite(v) or v < 0.0:
+        raise ValueError(f'{what} {value!r:.40} is not a finite number >= 0')
+    return v
+
+
 def check_radius(radius: object) -> float:
     """``radius`` as a float, refused unless it is a finite number >= 0.
 
     Raises:
         ValueError: saying what it was.
     """
-    try:
-        r = float(radius)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        r = float('nan')
-    if isinstance(radius, bool) or not np.isfinite(r) or r < 0.0:
-        raise ValueError(f'revisit radius {radius!r:.40} is not a finite number >= 0')
-    return r
+    return finite_nonnegative(radius, 'revisit radius')
 
 
 def value_iteration(experience: Transitions, *, n_actions: int, allowed: list[int] | None = None,

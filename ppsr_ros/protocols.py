@@ -42,13 +42,13 @@ from numpy.typing import NDArray
 from ppsr_ros.evaluation import evaluate_agent, simulate_traces
 from ppsr_ros.learning import BeliefFilter, label_vectors
 from ppsr_ros.partitions import TraceSource, sample_traces
-from ppsr_ros.planning import REVISITS, Policy, Transitions, check_radius, value_iteration
+from ppsr_ros.planning import REVISITS, Policy, Transitions, check_radius, finite_nonnegative, value_iteration
 from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
 __all__ = ['PROTOCOLS', 'SELECT_SEED', 'STATE_SEARCHES', 'BestSettings', 'belief_experience', 'cached_oracle',
-           'oracle_experience', 'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience',
+           'check_noise', 'oracle_experience', 'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience',
            'tracked_experience']
 
 PROTOCOLS = ('paper', 'best')
@@ -102,12 +102,14 @@ def oracle_experience(traces: Traces, *, steps: int, rewards, metric: str) -> Tr
 
 
 def simulated_experience(tracker: StateTracker | None, world: str, *, layout: str, traces: int, steps: int,
-                         seed: int, schemes: Sequence[str] = ('paper',)) -> dict[str, Transitions]:
+                         seed: int, schemes: Sequence[str] = ('paper',), noise: float | None = None
+                         ) -> dict[str, Transitions]:
     """Belief points where the agent will be: ``traces`` random walks of ``steps`` actions from starts
-    uniform over the world (the room's recorded walks hug the walls), their states tracked as at
-    run time (``tracker``; the true pose as label vectors when None), with the rewards of each scheme."""
+    uniform over the world (the room's recorded walks hug the walls), seen with sensor noise ``noise``
+    (the world's default when None), their states tracked as at run time (``tracker``; the true pose
+    as label vectors when None), with the rewards of each scheme."""
     w = get_world(world)
-    sim = simulate_traces(world, traces, steps, layout=layout, seed=seed)
+    sim = simulate_traces(world, traces, steps, layout=layout, seed=seed, noise=noise)
     first = w.rewards(layout, schemes[0])
     if tracker is None:
         base = oracle_experience(sim, steps=steps, rewards=first, metric=w.label_metric)
@@ -155,6 +157,9 @@ class BestSettings:
     max_gamma: float = 0.99
     max_explore: float = 0.5
     max_revisit_radius: float = 0.8
+    #: the sensor noise the plan is made for: of its walks (the belief points) and its selection episodes;
+    #: None: the world's default (the room's 0, the pen's 0.02), as ``ppsr evaluate`` runs by default
+    noise: float | None = None
 
     def grown(self, axis: str, values: Sequence[float]) -> float | None:
         """The value after ``values`` on ``axis`` (``neighbours``, ``gamma``, ``explore`` or ``revisit_radius``),
@@ -179,7 +184,8 @@ class BestSettings:
         return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
                 'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
                 'max_explore': self.max_explore, 'state_search': self.state_search, 'revisits': list(self.revisits),
-                'revisit_radii': list(self.revisit_radii), 'max_revisit_radius': self.max_revisit_radius}
+                'revisit_radii': list(self.revisit_radii), 'max_revisit_radius': self.max_revisit_radius,
+                'noise': self.noise}
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,
@@ -321,6 +327,15 @@ def _check_revisits(cfg: BestSettings) -> None:
         check_radius(r)
 
 
+def check_noise(noise: object) -> float | None:
+    """A plan's sensor noise: None (the world's default), or a finite number >= 0.
+
+    Raises:
+        ValueError: saying what it was.
+    """
+    return None if noise is None else finite_nonnegative(noise, 'sensor noise')
+
+
 def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, report: Report | None = None
               ) -> tuple[Transitions, Policy, dict[str, Any]]:
     """This project's planner for a model (module docstring); returns the experience, the policy, the record."""
@@ -328,6 +343,7 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
     if cfg.state_search not in STATE_SEARCHES:
         raise ValueError(f'state_search {cfg.state_search!r}: expected one of {", ".join(STATE_SEARCHES)}')
     _check_revisits(cfg)
+    check_noise(cfg.noise)
     show = report or (lambda line: None)
     world = model.meta['world']
     layout = model.meta.get('layout') or 'paper'
@@ -339,10 +355,10 @@ def plan_best(model: Any, *, seed: int, settings: BestSettings | None = None, re
             show(f'state {kind} skipped: {exc}')
             continue
         points[kind] = simulated_experience(tracker, world, layout=layout, traces=cfg.traces, steps=cfg.steps,
-                                            seed=POINTS_SEED + seed, schemes=cfg.rewards)
+                                            seed=POINTS_SEED + seed, schemes=cfg.rewards, noise=cfg.noise)
     screened = {kind: _screen(p, cfg.traces, cfg.screen) for kind, p in points.items()}
     select = dict(world=world, layout=layout, episodes=cfg.select_episodes, seed=SELECT_SEED + seed,
-                  max_steps=cfg.max_steps or get_world(world).max_steps)
+                  max_steps=cfg.max_steps or get_world(world).max_steps, noise=cfg.noise)
 
     planned: dict[tuple[int, int, float], Policy] = {}
 

@@ -15,7 +15,7 @@ import pytest
 from ppsr_ros.errors import ModelError
 from ppsr_ros.evaluation import evaluate_agent, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
-from ppsr_ros.planning import Policy, Transitions, Visits, revisit_label, value_iteration
+from ppsr_ros.planning import Policy, Transitions, Visits, noise_label, revisit_label, value_iteration
 from ppsr_ros.protocols import oracle_experience, plan
 
 GAMMA = 0.9
@@ -520,3 +520,65 @@ def test_train_help_names_the_selection_grids_and_their_growth() -> None:
             assert f'doubled to {text(grown[-1])}' in helps[dest], helps[dest]
         else:
             assert 'grown to ' + ', '.join(text(v) for v in grown) in helps[dest], (dest, helps[dest])
+
+
+def test_a_plan_for_a_noisy_camera_sees_the_noise_in_its_walks_and_its_selection(small_room_model: Path,
+                                                                                 monkeypatch: pytest.MonkeyPatch
+                                                                                 ) -> None:
+    """``BestSettings.noise``: the belief points' walks and every selection episode are simulated at that
+    sensor noise (None: the world's default, the room's 0); the walks' poses and actions are the same."""
+    from ppsr_ros import protocols
+
+    model = load_model(small_room_model)
+    seen: list[object] = []
+    real = protocols.evaluate_agent
+
+    def spy(*args: object, **kwargs: object) -> object:
+        seen.append(kwargs.get('noise'))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(protocols, 'evaluate_agent', spy)
+    small = dict(traces=200, steps=3, select_episodes=15, states=('window',), rewards=('paper',), neighbours=(4,),
+                 gammas=(0.9,), explores=(0.0,), revisits=('same',), max_steps=20)
+    out = {}
+    for noise in (None, 0.0, 6.0):
+        seen.clear()
+        experience, _, info = protocols.plan_best(model, seed=0, settings=protocols.BestSettings(noise=noise, **small))
+        assert seen and all(s == noise for s in seen), seen
+        assert info['selection']['settings']['noise'] == noise
+        out[noise] = experience
+    assert np.array_equal(out[None].states, out[0.0].states)
+    assert np.array_equal(out[0.0].actions, out[6.0].actions)
+    assert not np.allclose(out[0.0].states, out[6.0].states)
+    # how the reports name it; a damaged record (never acted on) is shown as it is
+    assert noise_label(model.meta['policy']) == '' and noise_label({'selection': 'lost'}) == ''
+    assert noise_label({'selection': {'settings': {'noise': 6.0}}}) == ', planned for sensor noise 6'
+    assert noise_label({'selection': {'settings': {'noise': 'x'}}}) == ", planned for sensor noise 'x' (not a number)"
+    for bad in (-1.0, float('nan'), float('inf'), 'loud', True):
+        with pytest.raises(ValueError, match='sensor noise .* is not a finite number >= 0'):
+            protocols.plan_best(model, seed=0, settings=protocols.BestSettings(noise=bad, **small))  # type: ignore[arg-type]
+
+
+def test_an_evaluation_at_a_sensor_noise_changes_only_the_agents_that_look(small_room_model: Path) -> None:
+    """``run_evaluation(noise=)`` / ``ppsr evaluate --noise``: the model, which acts on the images, changes;
+    the random agent and the true-pose oracle take the same actions at any noise (the goal is judged on the
+    image as the robot sees it, so an episode may end a step sooner or later at the goal's edge); the optimum
+    is the noiseless one; a bad noise is refused."""
+    from ppsr_ros.evaluation import run_evaluation
+
+    model = load_model(small_room_model)
+    runs = {noise: run_evaluation([('m', model)], episodes=80, seed=0, max_steps=25, optimum_starts=80,
+                                  keep_steps=True, noise=noise) for noise in (None, 30.0)}
+    assert (runs[None]['noise'], runs[30.0]['noise']) == (None, 30.0)
+    quiet, loud = ({a['method']: a['steps'] for a in r['agents']} for r in runs.values())
+    assert quiet['optimal'] == loud['optimal'] and quiet['ppsr'] != loud['ppsr']
+    oracle = plan(oracle_experience(simulate_traces('room', 2000, 3, seed=1), steps=3, rewards=reward_fn('room'),
+                                    metric='room'), 'room')
+    common = dict(world='room', layout='paper', episodes=80, seed=4, max_steps=25, record_actions=True)
+    for kind, policy in (('random', None), ('oracle', oracle)):
+        (a, acts_a), (b, acts_b) = (evaluate_agent(kind, policy=policy, noise=noise, **common) for noise in (0.0, 30.0))
+        both = (acts_a >= 0) & (acts_b >= 0)  # the steps both runs took
+        assert both.sum() > 500 and np.array_equal(acts_a[both], acts_b[both]), kind
+    done = subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'evaluate', str(small_room_model), '--noise', '-2'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and '--noise' in done.stderr and done.stderr.count('\n') <= 3, done.stderr

@@ -195,9 +195,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
-                 '--gamma', '0.9', '--revisit', 'next', '--revisit-radius', '0.1')
+                 '--gamma', '0.9', '--revisit', 'next', '--revisit-radius', '0.1', '--plan-noise', '3')
     assert each.returncode == 0, each.stderr
-    assert 'revisit next within 0.1;' in each.stdout
+    assert 'revisit next within 0.1, planned for sensor noise 3;' in each.stdout
     q = load_model(tmp_path / 'each.npz').meta['policy']
     tried = q['selection']['tried']
     assert q['selection']['settings']['state_search'] == 'each'
@@ -208,6 +208,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert [(t['revisit'], t['revisit_radius'], t['explore']) for t in tried[9:]] == [('next', 0.1, e)
                                                                                       for e in explores]
     assert (q['revisit'], q['revisit_radius']) == ('next', 0.1)  # fixed on the command line: one value each
+    assert q['selection']['settings']['noise'] == 3.0 and p['selection']['settings']['noise'] is None
+    shown = _ppsr('info', str(tmp_path / 'each.npz'))
+    assert shown.returncode == 0 and 'revisit next within 0.1, planned for sensor noise 3,' in shown.stdout
     # every policy field out of range: refused in one line naming the field and the value
     refused = [(key, bad, f'{bad!r} is not one of') for key, bad in (
         ('state', 'drifting'), ('protocol', 'lucky'), ('rewards', 'generous'), ('revisit', 'sometimes'))]
@@ -223,9 +226,9 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
             load_model(dst)
     # the paper protocol fixes its own settings: a best-protocol setting beside it is refused
     paper = _ppsr('train', str(ROOM), '--method', 'ppsr', '--out', str(tmp_path / 'paper'), '--protocol', 'paper',
-                  '--explore', '0.1', '--revisit', 'next', '--revisit-radius', '0.1', '--quiet')
+                  '--explore', '0.1', '--revisit', 'next', '--revisit-radius', '0.1', '--plan-noise', '2', '--quiet')
     assert paper.returncode == 2 and paper.stderr.count('\n') == 1, paper.stderr
-    assert '--explore, --revisit, --revisit-radius: settings of the best protocol' in paper.stderr
+    assert '--explore, --revisit, --revisit-radius, --plan-noise: settings of the best protocol' in paper.stderr
     assert not (tmp_path / 'paper.npz').exists()
 
 

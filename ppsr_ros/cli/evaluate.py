@@ -11,6 +11,7 @@ from ppsr_ros.cli._args import (
     COUNT,
     SEED,
     _check_output,
+    _number,
     _scheduler,
 )
 
@@ -25,6 +26,10 @@ def add_arguments(ev: argparse.ArgumentParser, worlds: list[str], layouts: list[
     ev.add_argument('--seed', type=SEED, default=0,
                     help='seed of the start poses, the sensor noise and the exploration draws (default 0)')
     ev.add_argument('--max-steps', type=COUNT, default=100, help='step cap per episode (default 100)')
+    ev.add_argument('--noise', type=_number(0.0), default=None, metavar='SIGMA',
+                    help="sensor noise of every episode (room: pixel noise in uint8 units, pen: pressure units; "
+                         "default: the world's, room 0, pen 0.02); the goal is judged on the noisy image, the "
+                         "optimum is the noiseless one")
     ev.add_argument('--layout', choices=layouts, default=None, help="default: the models' layout")
     ev.add_argument('--subsets', action='store_true',
                     help='also every subset of the belief dimensions, chosen on other episodes')
@@ -67,7 +72,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                   'starts', file=sys.stderr, flush=True)
         result = run_evaluation(models, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
                                 layout=args.layout, subsets=args.subsets, optimum_starts=args.optimum_starts,
-                                report=show, runner=runner, shares=shares)
+                                report=show, runner=runner, shares=shares, noise=args.noise)
     result['models'] = list(args.models)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -46,7 +46,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def _model_info(path: Path) -> int:
     from ppsr_ros.model import load_model
-    from ppsr_ros.planning import revisit_label
+    from ppsr_ros.planning import noise_label, revisit_label
 
     model = load_model(path)
     m = model.meta
@@ -73,7 +73,7 @@ def _model_info(path: Path) -> int:
         print(f'policy:    {p.get("protocol", "paper")} protocol, state {p.get("state", "recursive")}, rewards '
               f'{p.get("rewards", "paper")}, k {p["neighbours"]}, gamma {p["gamma"]}, '
               f'explore {p.get("explore", 0.0):g}, '
-              f'revisit {revisit_label(p)}, '
+              f'revisit {revisit_label(p)}{noise_label(p)}, '
               f'{len(a["plan_actions"])} belief-point transitions')
     print(f'created:   {m["created"]}, training took {t["seconds"]:.1f} s')
     return 0

@@ -78,6 +78,10 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                        help='with revisit next: a state within R of one the episode has been in (in the look-up\'s '
                             'scaled units) counts as that one; 0: bit for bit (best: chosen from 0, 0.05, 0.1, 0.2, '
                             'doubled to 0.8 while the best is the largest)')
+    train.add_argument('--plan-noise', type=_number(0.0), default=None, metavar='SIGMA',
+                       help="best: the sensor noise the plan is made for: its belief-point walks and selection "
+                            "episodes are simulated with it; give your camera's (room: pixel noise in uint8 units, "
+                            "pen: pressure units; default: the world's, room 0, pen 0.02)")
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
@@ -106,7 +110,7 @@ def _file_digest(path: Path) -> str:
 def cmd_train(args: argparse.Namespace) -> int:
     """Learn a spectral TPSR or a P-PSR from bags, plan its policy and write the model file."""
     from ppsr_ros.bagio import bag_info
-    from ppsr_ros.planning import revisit_label
+    from ppsr_ros.planning import noise_label, revisit_label
     from ppsr_ros.traces import load_episodes, make_traces, subsample
 
     started = time.monotonic()
@@ -116,8 +120,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise UsageError(f'--out {out}: is a folder')
     _check_output(out, '--out')
-    fixed = [f'--{name.replace("_", "-")}' for name in ('state', 'rewards', 'explore', 'revisit', 'revisit_radius')
-             if getattr(args, name) is not None]
+    fixed = [f'--{name.replace("_", "-")}' for name in ('state', 'rewards', 'explore', 'revisit', 'revisit_radius',
+                                                                   'plan_noise') if getattr(args, name) is not None]
     if args.protocol == 'paper' and fixed and not args.no_plan:
         raise UsageError(f'{", ".join(fixed)}: settings of the best protocol; the paper protocol fixes its own '
                          '(recursive filter, the paper\'s rewards, greedy, no memory)')
@@ -153,8 +157,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f'  policy ({p["protocol"]} protocol): {len(model.arrays["plan_actions"])} belief-point transitions '
               f'({p["plan_traces"]} traces x {p["plan_steps"]} steps, {p["points"]}), state {p["state"]}, '
               f'rewards {p["rewards"]}, k {p["neighbours"]}, gamma {p["gamma"]}, explore {p.get("explore", 0.0)}, '
-              f'revisit {revisit_label(p)}; '
-              f'value iteration {state} after '
+              f'revisit {revisit_label(p)}{noise_label(p)}; value iteration {state} after '
               f'{p["iterations"]} sweeps (residual {p["residual"]:.2g}, tolerance {p["tolerance"]:.2g})')
     print(f'wrote {written} (model id {model.model_id})')
     return 0
@@ -180,7 +183,7 @@ def _train(args: argparse.Namespace, traces, loaded, paths: list[Path], world: s
     from ppsr_ros.training import train_model
 
     k = args.k
-    best = BestSettings(select_episodes=args.select_episodes, state_search=args.state_search)
+    best = BestSettings(select_episodes=args.select_episodes, state_search=args.state_search, noise=args.plan_noise)
     for field, value in (('states', args.state), ('rewards', args.rewards), ('neighbours', args.neighbours),
                          ('gammas', args.gamma), ('explores', args.explore), ('revisits', args.revisit),
                          ('revisit_radii', args.revisit_radius)):
