@@ -26,12 +26,13 @@ def _children_alive(ppid_marker: str) -> list[str]:
 def test_record_writes_n_episodes(tmp_path: Path) -> None:
     out = tmp_path / 'bags' / 'small'
     done = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '4', '--steps', '5',
-                           '--out', str(out), '--namespace', '/rec_cmd_pen', '--quiet'],
+                           '--out', str(out), '--namespace', '/rec_cmd_pen', '--quiet', '--noise', '0.05'],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     episodes, report = load_episodes([out], 'pen')
     assert len(episodes) == 4 and report.steps == 20 and report.problems == []
     assert not (tmp_path / 'bags' / 'small.partial').exists()
+    assert bag_info(out).custom['noise'] == '0.05'  # what ppsr train plans for by default (test_train_command.py)
     again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '1', '--out', str(out)],
                            capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and 'refusing to overwrite' in again.stderr

@@ -252,3 +252,21 @@ def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, P
     broken.write_bytes(b'not a zip')
     unreadable = compare(models['spectral'], broken)
     assert unreadable.returncode == 2 and 'cannot read' in unreadable.stderr
+
+
+def test_the_plan_is_made_for_the_noise_the_bags_were_recorded_at() -> None:
+    """``--plan-noise`` defaults to the bags' recorded noise (``ppsr record --noise`` keeps it), else the
+    world's; bags recorded at different noises, or a damaged record, are refused in one line."""
+    from ppsr_ros.cli.train import plan_noise
+    from ppsr_ros.errors import UsageError
+
+    paths = [Path('a'), Path('b')]
+    assert plan_noise(None, [{}, {'world': 'room'}], paths) == (None, False)
+    assert plan_noise(None, [{'noise': '4'}, {'noise': '4'}], paths) == (4.0, True)
+    assert plan_noise(1.5, [{'noise': '4'}, {}], paths) == (1.5, False)  # given: the bags do not matter
+    for customs, refusal in (([{'noise': '4'}, {'noise': '2'}], 'a: 4, b: 2'),
+                             ([{'noise': '4'}, {}], 'b: not recorded'),
+                             ([{'noise': 'loud'}, {'noise': 'loud'}], "a: custom_data noise: sensor noise 'loud'")):
+        with pytest.raises(UsageError, match=refusal) as err:
+            plan_noise(None, customs, paths)
+        assert '\n' not in str(err.value) and 'give --plan-noise' in str(err.value)

@@ -98,7 +98,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     try:
         sup.start('sim', _node_cmd(sim_module, namespace, sim_params))
         custom = {'world': args.world, 'layout': layout, 'seed': args.seed, 'episodes': args.episodes,
-                  'steps': args.steps}
+                  'steps': args.steps, **({'noise': args.noise} if args.noise is not None else {})}
         sup.start('recorder', _node_cmd('ppsr_ros.recorder_node', namespace, {
             'output': str(partial), 'file_stem': out.name, 'topics': topics, 'max_file_bytes': args.split_bytes,
             'max_file_seconds': args.split_seconds,

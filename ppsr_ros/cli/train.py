@@ -81,7 +81,8 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--plan-noise', type=_number(0.0), default=None, metavar='SIGMA',
                        help="best: the sensor noise the plan is made for: its belief-point walks and selection "
                             "episodes are simulated with it; give your camera's (room: pixel noise in uint8 units, "
-                            "pen: pressure units; default: the world's, room 0, pen 0.02)")
+                            "pen: pressure units; default: the noise the bags were recorded at, ppsr record --noise, "
+                            "else the world's, room 0, pen 0.02)")
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
@@ -89,6 +90,31 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                             'or local:N for N worker processes on this machine (default: in this process)')
     train.add_argument('--force', action='store_true', help='overwrite an existing model file')
     train.add_argument('--quiet', action='store_true', help='no progress bar')
+
+
+def plan_noise(given: float | None, customs: list[dict[str, str]], paths: list[Path]) -> tuple[float | None, bool]:
+    """The sensor noise to plan for: ``--plan-noise`` when given, else the noise the bags were recorded at
+    (``ppsr record --noise`` keeps it in their custom_data), else None (the world's default); and whether
+    it came from the bags.
+
+    Raises:
+        UsageError: bags recorded at different noises (or some with and some without one), or a bad record.
+    """
+    from ppsr_ros.planning import finite_nonnegative
+
+    if given is not None:
+        return given, False
+    noises = {c.get('noise') for c in customs}
+    if noises == {None}:
+        return None, False
+    if len(noises) > 1:
+        seen = ', '.join(f'{p}: {c.get("noise", "not recorded")}' for p, c in zip(paths, customs, strict=True))
+        raise UsageError(f'the bags were recorded at different sensor noises ({seen}); give --plan-noise')
+    noise = noises.pop()
+    try:
+        return finite_nonnegative(noise, 'sensor noise'), True
+    except ValueError as exc:
+        raise UsageError(f'{paths[0]}: custom_data noise: {exc}; give --plan-noise') from None
 
 
 def _detect_world(paths: list[Path]) -> str:
@@ -127,7 +153,13 @@ def cmd_train(args: argparse.Namespace) -> int:
                          '(recursive filter, the paper\'s rewards, greedy, no memory)')
     paths = [Path(b) for b in args.bags]
     world = args.world or _detect_world(paths)
-    layouts = {bag_info(p).custom.get('layout', '') for p in paths} - {''}
+    customs = [bag_info(p).custom for p in paths]
+    layouts = {c.get('layout', '') for c in customs} - {''}
+    if args.protocol == 'best' and not args.no_plan:
+        args.plan_noise, recorded = plan_noise(args.plan_noise, customs, paths)
+        if recorded:
+            print(f'planning for sensor noise {args.plan_noise:g}, as the bags were recorded (--plan-noise to '
+                  'change it)', file=sys.stderr)
     k = args.k
     with contextlib.ExitStack() as stack:
         if args.scheduler:
