@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import BIN, wait_for
 
-from ppsr_ros.bagio import bag_info
+from ppsr_ros.bagio import bag_info, read_messages
 from ppsr_ros.traces import load_episodes
 
 pytestmark = [pytest.mark.topic]
@@ -36,7 +36,13 @@ def test_record_writes_n_episodes(tmp_path: Path) -> None:
     again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '1', '--out', str(out)],
                            capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and 'refusing to overwrite' in again.stderr
-    assert bag_info(out).message_count == 4 * 5 * 3 + 4 * 2
+    # 4 x 5 actions, and 4 x 6 observations and labels; the simulator's startup state (episode 0, before the
+    # first reset) is in the bag too when the recorder had matched it by then (about 1 run in 10 with the
+    # cores busy): load_episodes leaves it out (no action follows it)
+    labels = [(m.episode, m.step) for _, _, _, m in read_messages(out, ['/rec_cmd_pen/ground_truth'])]
+    startup = labels.count((0, 0))
+    assert labels[startup:] == [(e, s) for e in range(1, 5) for s in range(6)] and startup <= 1, labels
+    assert bag_info(out).message_count == 4 * 5 * 3 + 4 * 2 + 2 * startup
 
 
 def test_ctrl_c_stops_everything_and_marks_the_bag_partial(tmp_path: Path) -> None:
