@@ -316,11 +316,13 @@ def test_oracle_beats_random_in_the_closed_loop() -> None:
 def test_evaluate_command_writes_the_json_report(small_room_model: Path, tmp_path: Path) -> None:
     out = tmp_path / 'eval.json'
     done = subprocess.run([sys.executable, '-m', 'ppsr_ros.cli', 'evaluate', str(small_room_model), '--episodes', '150',
-                           '--max-steps', '30', '--subsets', '--json', str(out), '--figures', str(tmp_path / 'fig')],
+                           '--max-steps', '30', '--subsets', '--json', str(out), '--figures', str(tmp_path / 'fig'),
+                           '--noise', '0'],  # the room's own noise: the same episodes, and recorded
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     result = json.loads(out.read_text())
     assert (result['world'], result['layout'], result['episodes'], result['max_steps']) == ('room', 'paper', 150, 30)
+    assert result['noise'] == 0.0
     methods = [a['method'] for a in result['agents']]
     # the optimum, random, the oracle of the model's protocol, the full model and its best subset
     assert methods == ['optimal', 'random', 'oracle', 'ppsr', 'ppsr']
