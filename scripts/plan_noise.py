@@ -32,11 +32,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from paired_cells import interval  # noqa: E402  (this folder: the bootstrap the studies report)
+from revisit_radius import add_study_arguments, kept_or_run, study_model  # noqa: E402  (the same models and options)
 
-from ppsr_ros.evaluation import evaluate_agent, optimal_row, simulate_traces  # noqa: E402
-from ppsr_ros.protocols import SELECT_SEED, STATE_SEARCHES, BestSettings, plan_best  # noqa: E402
+from ppsr_ros.evaluation import evaluate_agent, optimal_row  # noqa: E402
+from ppsr_ros.protocols import SELECT_SEED, BestSettings, plan_best  # noqa: E402
 from ppsr_ros.states import StateTracker  # noqa: E402
-from ppsr_ros.training import train_model  # noqa: E402
 from ppsr_ros.worlds import get_world  # noqa: E402
 
 WORLD = 'room'
@@ -44,9 +44,7 @@ WORLD = 'room'
 
 def run_cell(method: str, seed: int, plan_noise: float, args: argparse.Namespace) -> dict:
     started = time.monotonic()
-    traces = simulate_traces(WORLD, args.traces, 7, layout=args.layout, seed=seed)
-    model = train_model(traces, world=WORLD, method=method, dim=args.dim, seed=seed, layout=args.layout,
-                        protocol=None)
+    model = study_model(WORLD, method, seed, args)
     cfg = BestSettings(state_search=args.state_search, select_episodes=args.select_episodes, noise=plan_noise)
     _, policy, info = plan_best(model, seed=seed, settings=cfg)
     w = get_world(WORLD)
@@ -130,16 +128,7 @@ def main() -> int:
                         help='pixel noise of the reported runs (default 0 4)')
     parser.add_argument('--baseline', type=Path, default=None, metavar='FOLDER',
                         help="the plans at noise 0: this folder's revisit-radius cells (same sizes and seeds)")
-    parser.add_argument('--episodes', type=int, default=10000)
-    parser.add_argument('--optimum-starts', type=int, default=1000)
-    parser.add_argument('--dim', type=int, default=5)
-    parser.add_argument('--traces', type=int, default=5000)
-    parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes)
-    parser.add_argument('--state-search', choices=STATE_SEARCHES, default='screen',
-                        help="as the revisit-radius study's cells (default screen)")
-    parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'evaluation' / 'plan_noise')
-    parser.add_argument('--summarise', type=Path, default=None, metavar='FOLDER',
-                        help='only rebuild FOLDER/README.md from its cells')
+    add_study_arguments(parser, 'screen', 'plan_noise')  # the state search of the revisit-radius study's cells
     args = parser.parse_args()
     if args.summarise is not None:
         (args.summarise / 'README.md').write_text(summarise(args.summarise))
@@ -154,13 +143,8 @@ def main() -> int:
                 if source.exists() and not path.exists():
                     path.write_text(json.dumps(baseline_cell(json.loads(source.read_text()), source)))
             for plan_noise in args.plan_noise:
-                path = args.out / f'{task}_{method}_seed{seed}_plan{plan_noise:g}.json'
-                if path.exists():
-                    print(f'{path}: kept', flush=True)
-                    continue
-                cell = run_cell(method, seed, plan_noise, args)
-                path.write_text(json.dumps(cell))
-                print(f'{path}: {cell["seconds"]:.0f} s, {cell["state"]} {cell["chosen"]}', flush=True)
+                kept_or_run(args.out / f'{task}_{method}_seed{seed}_plan{plan_noise:g}.json',
+                            lambda method=method, seed=seed, noise=plan_noise: run_cell(method, seed, noise, args))
     (args.out / 'README.md').write_text(summarise(args.out))
     return 0
 

@@ -27,6 +27,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -49,11 +50,39 @@ def _exact_choice(tried: list[dict]) -> dict:
     return min(last, key=lambda t: t['mean_steps'])
 
 
+def study_model(world: str, method: str, seed: int, args: argparse.Namespace):  # noqa: ANN201
+    """The study's model of a world, method and training seed (deterministic: the same bit for bit every run)."""
+    traces = simulate_traces(world, args.traces, 7, layout=args.layout, seed=seed)
+    return train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=args.layout,
+                       protocol=None)
+
+
+def add_study_arguments(parser: argparse.ArgumentParser, state_search: str, out: str) -> None:
+    """The options this study shares with ``plan_noise.py``: sizes, starts, the selection, the output folder
+    (``results/evaluation/<out>``), ``--summarise``."""
+    parser.add_argument('--episodes', type=int, default=10000)
+    parser.add_argument('--optimum-starts', type=int, default=1000)
+    parser.add_argument('--dim', type=int, default=5)
+    parser.add_argument('--traces', type=int, default=5000)
+    parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes)
+    parser.add_argument('--state-search', choices=STATE_SEARCHES, default=state_search)
+    parser.add_argument('--summarise', type=Path, default=None, metavar='FOLDER',
+                        help='only rebuild FOLDER/README.md from its cells')
+
+
+def kept_or_run(path: Path, run: Callable[[], dict]) -> None:
+    """Write the cell ``run`` makes to ``path``, unless a finished one is there (rerunning resumes)."""
+    if path.exists():
+        print(f'{path}: kept', flush=True)
+        return
+    cell = run()
+    path.write_text(json.dumps(cell))
+    print(f'{path}: {cell["seconds"]:.0f} s, {cell["state"]} {cell["chosen"]}', flush=True)
+
+
 def run_cell(world: str, method: str, seed: int, args: argparse.Namespace) -> dict:
     started = time.monotonic()
-    traces = simulate_traces(world, args.traces, 7, layout=args.layout, seed=seed)
-    model = train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=args.layout,
-                        protocol=None)
+    model = study_model(world, method, seed, args)
     cfg = BestSettings(state_search=args.state_search, select_episodes=args.select_episodes)
     _, policy, info = plan_best(model, seed=seed, settings=cfg)
     tried = info['selection']['tried']
@@ -155,15 +184,7 @@ def main() -> int:
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
     parser.add_argument('--noise', type=float, nargs='+', default=[0.0, 4.0],
                         help='room: pixel noise (uint8 units) of the reported runs (default 0 4)')
-    parser.add_argument('--episodes', type=int, default=10000)
-    parser.add_argument('--optimum-starts', type=int, default=1000)
-    parser.add_argument('--dim', type=int, default=5)
-    parser.add_argument('--traces', type=int, default=5000)
-    parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes)
-    parser.add_argument('--state-search', choices=STATE_SEARCHES, default=BestSettings.state_search)
-    parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'evaluation' / 'revisit_radius')
-    parser.add_argument('--summarise', type=Path, default=None, metavar='FOLDER',
-                        help='only rebuild FOLDER/README.md from its cells')
+    add_study_arguments(parser, BestSettings.state_search, 'revisit_radius')
     args = parser.parse_args()
     if args.summarise is not None:
         (args.summarise / 'README.md').write_text(summarise(args.summarise))
@@ -173,12 +194,7 @@ def main() -> int:
         for seed in args.seeds:
             task = args.world if args.layout == 'paper' else f'{args.world}-{args.layout}'
             path = args.out / f'{task}_{method}_seed{seed}.json'
-            if path.exists():
-                print(f'{path}: kept', flush=True)
-                continue
-            cell = run_cell(args.world, method, seed, args)
-            path.write_text(json.dumps(cell))
-            print(f'{path}: {cell["seconds"]:.0f} s, chosen {cell["chosen"]}', flush=True)
+            kept_or_run(path, lambda method=method, seed=seed: run_cell(args.world, method, seed, args))
     (args.out / 'README.md').write_text(summarise(args.out))
     return 0
 
