@@ -27,6 +27,9 @@
     grid of one value is a fixed setting and never grows (the revisit rules never do). The oracle gets the same
     budget and the same selection (rewards on the screening share, then k and gamma, then exploration and the
     revisit rule) on the true pose.
+    ``BestSettings.noise`` (``ppsr train --plan-noise``) simulates the walks and the selection episodes at
+    a sensor noise other than the world's default: a plan for the camera the robot has (README, *Results*:
+    a plan for the camera's noise). The oracle, which sees the true pose, is planned at the default.
 """
 
 from __future__ import annotations

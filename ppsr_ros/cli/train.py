@@ -146,8 +146,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise UsageError(f'--out {out}: is a folder')
     _check_output(out, '--out')
-    fixed = [f'--{name.replace("_", "-")}' for name in ('state', 'rewards', 'explore', 'revisit', 'revisit_radius',
-                                                                   'plan_noise') if getattr(args, name) is not None]
+    best_only = ('state', 'rewards', 'explore', 'revisit', 'revisit_radius', 'plan_noise')
+    fixed = [f'--{name.replace("_", "-")}' for name in best_only if getattr(args, name) is not None]
     if args.protocol == 'paper' and fixed and not args.no_plan:
         raise UsageError(f'{", ".join(fixed)}: settings of the best protocol; the paper protocol fixes its own '
                          '(recursive filter, the paper\'s rewards, greedy, no memory)')
