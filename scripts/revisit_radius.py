@@ -66,6 +66,7 @@ def add_study_arguments(parser: argparse.ArgumentParser, state_search: str, out:
     parser.add_argument('--traces', type=int, default=5000)
     parser.add_argument('--select-episodes', type=int, default=BestSettings.select_episodes)
     parser.add_argument('--state-search', choices=STATE_SEARCHES, default=state_search)
+    parser.add_argument('--out', type=Path, default=ROOT / 'results' / 'evaluation' / out)
     parser.add_argument('--summarise', type=Path, default=None, metavar='FOLDER',
                         help='only rebuild FOLDER/README.md from its cells')
 
