@@ -13,6 +13,9 @@ the world's default noise (0) is the baseline: planned here when ``--plan-noise`
 from the cells of ``--baseline`` (the revisit-radius study's "chosen" runs: the same model, protocol,
 starts and noises). The summary pairs each plan noise with the baseline start for start (95 %
 bootstrap interval over the starts, and over the seeds with the starts resampled within each).
+``--learn-noise SIGMA`` learns the models from traces seen at that noise instead (bags recorded by a
+noisy camera, the case ``ppsr train``'s default plan noise is for); give such a study its own ``--out``
+and ``--plan-noise 0`` among its plans (no baseline folder has models learned so).
 
 Writes ``<out>/room_<method>_seed<s>_plan<noise>.json`` (a finished one is kept: rerunning resumes)
 and ``<out>/README.md``. Models are not kept.
@@ -44,14 +47,15 @@ WORLD = 'room'
 
 def run_cell(method: str, seed: int, plan_noise: float, args: argparse.Namespace) -> dict:
     started = time.monotonic()
-    model = study_model(WORLD, method, seed, args)
+    model = study_model(WORLD, method, seed, args, noise=args.learn_noise or None)
     cfg = BestSettings(state_search=args.state_search, select_episodes=args.select_episodes, noise=plan_noise)
     _, policy, info = plan_best(model, seed=seed, settings=cfg)
     w = get_world(WORLD)
     opt, opt_steps = optimal_row(WORLD, layout=args.layout, episodes=args.episodes, seed=100 + seed,
                                  max_steps=w.max_steps, count=args.optimum_starts)
     cell = {'world': WORLD, 'layout': args.layout, 'method': method, 'seed': seed, 'dim': args.dim,
-            'traces': args.traces, 'plan_noise': plan_noise, 'episodes': args.episodes, 'eval_seed': 100 + seed,
+            'traces': args.traces, 'learn_noise': args.learn_noise, 'plan_noise': plan_noise,
+            'episodes': args.episodes, 'eval_seed': 100 + seed,
             'select_seed': SELECT_SEED + seed, 'state': info['state'], 'rewards': info['rewards'],
             'neighbours': policy.neighbours, 'gamma': policy.gamma,
             'chosen': {'revisit': policy.revisit, 'revisit_radius': policy.revisit_radius, 'explore': policy.explore},
@@ -81,6 +85,12 @@ def baseline_cell(radius_cell: dict, source: Path) -> dict:
     return cell
 
 
+def _method(cell: dict) -> str:
+    """A cell's method as the summary names it: with the noise its model was learned at, where not 0."""
+    learned = cell.get('learn_noise') or 0.0
+    return cell['method'] if learned == 0.0 else f"{cell['method']} (learned at {learned:g})"
+
+
 def summarise(out: Path) -> str:
     cells = [json.loads(p.read_text()) for p in sorted(out.glob('*_plan*.json'))]
     lines = ['# A plan made for the camera\'s noise', '',
@@ -89,22 +99,22 @@ def summarise(out: Path) -> str:
              'reported starts at the run noise; the plan at noise 0 is the baseline each other plan is paired with.',
              '', '| method | seed | plan noise | chosen (state, rewards, k, γ, rule, radius, ε) | run noise | steps | '
              'success | x optimum | − plan at 0 (95 %) |', '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
-    base = {(c['method'], c['seed'], r['noise']): np.asarray(r['steps'], float)
+    base = {(_method(c), c['seed'], r['noise']): np.asarray(r['steps'], float)
             for c in cells if c['plan_noise'] == 0.0 for r in c['runs']}
     pooled: dict[tuple[str, float, float], list[np.ndarray]] = {}
-    for c in sorted(cells, key=lambda c: (c['method'], c['seed'], c['plan_noise'])):
+    for c in sorted(cells, key=lambda c: (_method(c), c['seed'], c['plan_noise'])):
         ch = c['chosen']
         chosen = (f"{c['state']}, {c['rewards']}, {c['neighbours']}, {c['gamma']:g}, {ch['revisit']}, "
                   f"{ch['revisit_radius']:g}, {ch['explore']:g}")
         for r in c['runs']:
-            ref = base.get((c['method'], c['seed'], r['noise']))
+            ref = base.get((_method(c), c['seed'], r['noise']))
             diff = ''
             if c['plan_noise'] != 0.0 and ref is not None:
                 d = np.asarray(r['steps'], float) - ref
-                pooled.setdefault((c['method'], c['plan_noise'], r['noise']), []).append(d)
+                pooled.setdefault((_method(c), c['plan_noise'], r['noise']), []).append(d)
                 mean, lo, hi = interval([d])
                 diff = f'{mean:+.2f} ({lo:+.2f} .. {hi:+.2f})'
-            lines.append(f"| {c['method']} | {c['seed']} | {c['plan_noise']:g} | {chosen} | {r['noise']:g} | "
+            lines.append(f"| {_method(c)} | {c['seed']} | {c['plan_noise']:g} | {chosen} | {r['noise']:g} | "
                          f"{r['mean_steps']:.2f} | {100 * r['success_rate']:.1f} % | {r['ratio_to_optimal']:.2f} | "
                          f'{diff} |')
     if pooled:
@@ -126,10 +136,17 @@ def main() -> int:
                         help='pixel noise (uint8 units) the plans are made for (default 4)')
     parser.add_argument('--noise', type=float, nargs='+', default=[0.0, 4.0],
                         help='pixel noise of the reported runs (default 0 4)')
+    parser.add_argument('--learn-noise', type=float, default=0.0,
+                        help='pixel noise (uint8 units) of the traces the models are learned from (default 0)')
     parser.add_argument('--baseline', type=Path, default=None, metavar='FOLDER',
                         help="the plans at noise 0: this folder's revisit-radius cells (same sizes and seeds)")
     add_study_arguments(parser, 'screen', 'plan_noise')  # the state search of the revisit-radius study's cells
     args = parser.parse_args()
+    if not args.learn_noise >= 0.0:
+        parser.error(f'--learn-noise {args.learn_noise:g}: a noise is a number >= 0')
+    if args.learn_noise and args.baseline is not None:
+        parser.error("--baseline: its cells' models were learned at noise 0; with --learn-noise make the plan at 0 "
+                     'here (--plan-noise 0 ...)')
     if args.summarise is not None:
         (args.summarise / 'README.md').write_text(summarise(args.summarise))
         return 0

@@ -50,9 +50,11 @@ def _exact_choice(tried: list[dict]) -> dict:
     return min(last, key=lambda t: t['mean_steps'])
 
 
-def study_model(world: str, method: str, seed: int, args: argparse.Namespace):  # noqa: ANN201
-    """The study's model of a world, method and training seed (deterministic: the same bit for bit every run)."""
-    traces = simulate_traces(world, args.traces, 7, layout=args.layout, seed=seed)
+def study_model(world: str, method: str, seed: int, args: argparse.Namespace,  # noqa: ANN201
+                noise: float | None = None):
+    """The study's model of a world, method and training seed (deterministic: the same bit for bit every run),
+    learned from traces seen at sensor noise ``noise`` (the world's default when None)."""
+    traces = simulate_traces(world, args.traces, 7, layout=args.layout, seed=seed, noise=noise)
     return train_model(traces, world=world, method=method, dim=args.dim, seed=seed, layout=args.layout,
                        protocol=None)
 

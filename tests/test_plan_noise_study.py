@@ -33,6 +33,10 @@ def test_the_summary_pairs_each_plan_with_the_plan_at_zero(tmp_path: Path) -> No
     assert cell0['plan_noise'] == 0.0 and [r['noise'] for r in cell0['runs']] == [0.0, 4.0]  # the chosen runs
     cells = [cell0, _cell(1, 0.0, base[1])]
     cells += [_cell(s, 4.0, {n: [v + shift[n] for v in base[s][n]] for n in (0.0, 4.0)}) for s in (0, 1)]
+    # models learned from noisy traces: paired with their own plan at 0 (+1 on every start), never with the others
+    learned = {n: [v + 7 for v in base[0][n]] for n in (0.0, 4.0)}
+    cells += [{**_cell(0, 0.0, learned), 'learn_noise': 4.0},
+              {**_cell(0, 4.0, {n: [v + 1 for v in learned[n]] for n in (0.0, 4.0)}), 'learn_noise': 4.0}]
     for i, c in enumerate(cells):
         (tmp_path / f'room_ppsr_seed{c["seed"]}_plan{c["plan_noise"]:g}_{i}.json').write_text(json.dumps(c))
     done = subprocess.run([sys.executable, str(REPO / 'scripts' / 'plan_noise.py'), '--out', str(tmp_path / 'x'),
@@ -40,3 +44,16 @@ def test_the_summary_pairs_each_plan_with_the_plan_at_zero(tmp_path: Path) -> No
     assert done.returncode == 0, done.stderr
     pooled = [line for line in (tmp_path / 'README.md').read_text().splitlines() if line.startswith('| ppsr | 4 |')]
     assert pooled == ['| ppsr | 4 | 0 | 2 | +3.00 (+3.00 .. +3.00) |', '| ppsr | 4 | 4 | 2 | -2.00 (-2.00 .. -2.00) |']
+    learned_rows = [line for line in (tmp_path / 'README.md').read_text().splitlines()
+                    if line.startswith('| ppsr (learned at 4) | 4 |')]
+    assert learned_rows == ['| ppsr (learned at 4) | 4 | 0 | 1 | +1.00 (+1.00 .. +1.00) |',
+                            '| ppsr (learned at 4) | 4 | 4 | 1 | +1.00 (+1.00 .. +1.00) |']
+
+
+def test_models_learned_at_a_noise_have_no_baseline_folder_and_a_noise_is_not_negative(tmp_path: Path) -> None:
+    script = [sys.executable, str(REPO / 'scripts' / 'plan_noise.py'), '--out', str(tmp_path)]
+    for extra, said in ((['--learn-noise', '4', '--baseline', str(tmp_path)], '--baseline'),
+                        (['--learn-noise', '-1'], '--learn-noise -1')):
+        done = subprocess.run(script + extra, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and said in done.stderr.splitlines()[-1], done.stderr
+        assert not list(tmp_path.iterdir())  # refused before anything is planned or written
