@@ -254,19 +254,16 @@ def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, P
     assert unreadable.returncode == 2 and 'cannot read' in unreadable.stderr
 
 
-def test_the_plan_is_made_for_the_noise_the_bags_were_recorded_at() -> None:
-    """``--plan-noise`` defaults to the bags' recorded noise (``ppsr record --noise`` keeps it), else the
-    world's; bags recorded at different noises, or a damaged record, are refused in one line."""
-    from ppsr_ros.cli.train import plan_noise
-    from ppsr_ros.errors import UsageError
+def test_bags_recorded_at_a_noise_are_planned_at_the_worlds_default_and_say_so() -> None:
+    """Without ``--plan-noise`` the plan is the world's default noise's, whatever the bags were recorded at
+    (measured better: README *Results*); bags recorded at a noise get one line saying so, a damaged
+    record shown cut short, never acted on."""
+    from ppsr_ros.cli.train import recorded_noise_note
 
-    paths = [Path('a'), Path('b')]
-    assert plan_noise(None, [{}, {'world': 'room'}], paths) == (None, False)
-    assert plan_noise(None, [{'noise': '4'}, {'noise': '4'}], paths) == (4.0, True)
-    assert plan_noise(1.5, [{'noise': '4'}, {}], paths) == (1.5, False)  # given: the bags do not matter
-    for customs, refusal in (([{'noise': '4'}, {'noise': '2'}], 'a: 4, b: 2'),
-                             ([{'noise': '4'}, {}], 'b: not recorded'),
-                             ([{'noise': 'loud'}, {'noise': 'loud'}], "a: custom_data noise: sensor noise 'loud'")):
-        with pytest.raises(UsageError, match=refusal) as err:
-            plan_noise(None, customs, paths)
-        assert '\n' not in str(err.value) and 'give --plan-noise' in str(err.value)
+    assert recorded_noise_note([{}, {'world': 'room'}]) is None
+    one = recorded_noise_note([{'noise': '4'}, {'noise': '4'}, {}])
+    assert one is not None and 'recorded at sensor noise 4;' in one and "world's default" in one
+    assert '--plan-noise' in one and '\n' not in one
+    assert 'noise 2, 4;' in (recorded_noise_note([{'noise': '4'}, {'noise': '2'}]) or '')
+    damaged = recorded_noise_note([{'noise': 'x' * 500}, {'noise': '4\n5'}]) or ''
+    assert 'x' * 20 in damaged and 'x' * 21 not in damaged and '4 5' in damaged and '\n' not in damaged

@@ -80,9 +80,9 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                             'doubled to 0.8 while the best is the largest)')
     train.add_argument('--plan-noise', type=_number(0.0), default=None, metavar='SIGMA',
                        help="best: the sensor noise the plan is made for: its belief-point walks and selection "
-                            "episodes are simulated with it; give your camera's (room: pixel noise in uint8 units, "
-                            "pen: pressure units; default: the noise the bags were recorded at, ppsr record --noise, "
-                            "else the world's, room 0, pen 0.02)")
+                            "episodes are simulated with it (room: pixel noise in uint8 units, pen: pressure units; "
+                            "default: the world's, room 0, pen 0.02, even for bags recorded at a noise: a plan for "
+                            "the noise measured worse on such a camera too, README Results)")
     train.add_argument('--select-episodes', type=COUNT, default=500,
                        help='best: selection starts each candidate is run on (default 500)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
@@ -92,29 +92,17 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
     train.add_argument('--quiet', action='store_true', help='no progress bar')
 
 
-def plan_noise(given: float | None, customs: list[dict[str, str]], paths: list[Path]) -> tuple[float | None, bool]:
-    """The sensor noise to plan for: ``--plan-noise`` when given, else the noise the bags were recorded at
-    (``ppsr record --noise`` keeps it in their custom_data), else None (the world's default); and whether
-    it came from the bags.
-
-    Raises:
-        UsageError: bags recorded at different noises (or some with and some without one), or a bad record.
-    """
-    from ppsr_ros.planning import finite_nonnegative
-
-    if given is not None:
-        return given, False
-    noises = {c.get('noise') for c in customs}
-    if noises == {None}:
-        return None, False
-    if len(noises) > 1:
-        seen = ', '.join(f'{p}: {c.get("noise", "not recorded")}' for p, c in zip(paths, customs, strict=True))
-        raise UsageError(f'the bags were recorded at different sensor noises ({seen}); give --plan-noise')
-    noise = noises.pop()
-    try:
-        return finite_nonnegative(noise, 'sensor noise'), True
-    except ValueError as exc:
-        raise UsageError(f'{paths[0]}: custom_data noise: {exc}; give --plan-noise') from None
+def recorded_noise_note(customs: list[dict[str, str]]) -> str | None:
+    """The line ``ppsr train`` prints for bags recorded at a sensor noise (``ppsr record --noise`` keeps it in
+    their custom_data) when ``--plan-noise`` is not given, else None. The plan is then made at the world's
+    default noise: on the room, plans made for the camera's noise needed more steps on that very camera,
+    with models learned from clean traces and from noisy ones (README, *Results*: a plan for the camera's
+    noise). The record is informational: whatever it holds is shown (cut short), never acted on."""
+    noises = sorted({f'{" ".join(str(c["noise"]).split()):.20}' for c in customs if 'noise' in c})
+    if not noises:
+        return None
+    return (f'the bags were recorded at sensor noise {", ".join(noises)}; planning for the world\'s default noise, '
+            'which measured better on such a camera too (--plan-noise SIGMA plans for another)')
 
 
 def _detect_world(paths: list[Path]) -> str:
@@ -155,11 +143,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     world = args.world or _detect_world(paths)
     customs = [bag_info(p).custom for p in paths]
     layouts = {c.get('layout', '') for c in customs} - {''}
-    if args.protocol == 'best' and not args.no_plan:
-        args.plan_noise, recorded = plan_noise(args.plan_noise, customs, paths)
-        if recorded:
-            print(f'planning for sensor noise {args.plan_noise:g}, as the bags were recorded (--plan-noise to '
-                  'change it)', file=sys.stderr)
+    note = recorded_noise_note(customs) if args.protocol == 'best' and args.plan_noise is None else None
+    if note and not args.no_plan:
+        print(note, file=sys.stderr)
     k = args.k
     with contextlib.ExitStack() as stack:
         if args.scheduler:
