@@ -32,7 +32,7 @@ def test_record_writes_n_episodes(tmp_path: Path) -> None:
     episodes, report = load_episodes([out], 'pen')
     assert len(episodes) == 4 and report.steps == 20 and report.problems == []
     assert not (tmp_path / 'bags' / 'small.partial').exists()
-    assert bag_info(out).custom['noise'] == '0.05'  # what ppsr train plans for by default (test_train_command.py)
+    assert bag_info(out).custom['noise'] == '0.05'  # ppsr train names it (test_train_command.py)
     again = subprocess.run([str(BIN / 'ppsr'), 'record', '--world', 'pen', '--episodes', '1', '--out', str(out)],
                            capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and 'refusing to overwrite' in again.stderr
