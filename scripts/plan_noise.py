@@ -13,9 +13,9 @@ the world's default noise (0) is the baseline: planned here when ``--plan-noise`
 from the cells of ``--baseline`` (the revisit-radius study's "chosen" runs: the same model, protocol,
 starts and noises). The summary pairs each plan noise with the baseline start for start (95 %
 bootstrap interval over the starts, and over the seeds with the starts resampled within each).
-``--learn-noise SIGMA`` learns the models from traces seen at that noise instead (bags recorded by a
-noisy camera, the case ``ppsr train``'s default plan noise is for); give such a study its own ``--out``
-and ``--plan-noise 0`` among its plans (no baseline folder has models learned so).
+``--learn-noise SIGMA`` learns the models from traces seen at that noise instead (the case of bags
+recorded by a noisy camera); give such a study its own ``--out`` and ``--plan-noise 0`` among its
+plans (no baseline folder has models learned so).
 
 Writes ``<out>/room_<method>_seed<s>_plan<noise>.json`` (a finished one is kept: rerunning resumes)
 and ``<out>/README.md``. Models are not kept.

@@ -254,10 +254,10 @@ def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, P
     assert unreadable.returncode == 2 and 'cannot read' in unreadable.stderr
 
 
-def test_bags_recorded_at_a_noise_are_planned_at_the_worlds_default_and_say_so() -> None:
-    """Without ``--plan-noise`` the plan is the world's default noise's, whatever the bags were recorded at
-    (measured better: README *Results*); bags recorded at a noise get one line saying so, a damaged
-    record shown cut short, never acted on."""
+def test_the_line_for_bags_recorded_at_a_noise_names_their_noises_and_the_default_plan() -> None:
+    """Without ``--plan-noise`` the plan is made at the world's default noise, whatever the bags were
+    recorded at (measured better: README *Results*); ``ppsr train`` says so in one line naming the
+    recorded noises, a damaged record shown cut short. (The line itself; the test bags carry no noise.)"""
     from ppsr_ros.cli.train import recorded_noise_note
 
     assert recorded_noise_note([{}, {'world': 'room'}]) is None

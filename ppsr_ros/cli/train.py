@@ -143,9 +143,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     world = args.world or _detect_world(paths)
     customs = [bag_info(p).custom for p in paths]
     layouts = {c.get('layout', '') for c in customs} - {''}
-    note = recorded_noise_note(customs) if args.protocol == 'best' and args.plan_noise is None else None
-    if note and not args.no_plan:
-        print(note, file=sys.stderr)
+    if args.protocol == 'best' and args.plan_noise is None and not args.no_plan:
+        note = recorded_noise_note(customs)
+        if note:
+            print(note, file=sys.stderr)
     k = args.k
     with contextlib.ExitStack() as stack:
         if args.scheduler:
