@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -162,11 +163,19 @@ def test_pen_model_from_the_pen_bag(tmp_path: Path) -> None:
 
 
 def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> None:
-    done = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'best'),
+    # the sample bag as if `ppsr record --noise 4` had made it: the plan is still made at the world's
+    # default, and ppsr train says so once; with --plan-noise (below) it says nothing
+    noisy = tmp_path / 'noisy_bag'
+    shutil.copytree(ROOM, noisy)
+    meta = (noisy / 'metadata.yaml').read_text()
+    assert meta.count('  custom_data:\n') == 1
+    (noisy / 'metadata.yaml').write_text(meta.replace('  custom_data:\n', "  custom_data:\n    noise: '4'\n"))
+    done = _ppsr('train', str(noisy), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'best'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
                  '--gamma', '0.9', '--state-search', 'screen')
     assert done.returncode == 0, done.stderr
+    assert done.stderr.count('recorded at sensor noise 4; planning for the world\'s default') == 1, done.stderr
     model = load_model(tmp_path / 'best.npz')
     p = model.meta['policy']
     assert p['protocol'] == 'best' and p['state'] in ('recursive', 'window-filter', 'window')
@@ -192,12 +201,13 @@ def test_best_protocol_is_recorded_and_a_mismatch_refused(tmp_path: Path) -> Non
     assert p['selection']['settings']['state_search'] == 'screen'
     # the default, --state-search each: per state kind its 2 reward screens and its k x gamma (here one value),
     # the state of the fewest steps there, then exploration for that state alone
-    each = _ppsr('train', str(ROOM), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
+    each = _ppsr('train', str(noisy), '--method', 'ppsr', '--dim', '3', '--out', str(tmp_path / 'each'),
                  '--basis', '200', '--obs-centres', '40', '--traces', '800', '--iters', '20', '--quiet',
                  '--plan-traces', '300', '--plan-steps', '4', '--select-episodes', '20', '--neighbours', '4',
                  '--gamma', '0.9', '--revisit', 'next', '--revisit-radius', '0.1', '--plan-noise', '3')
     assert each.returncode == 0, each.stderr
     assert 'revisit next within 0.1, planned for sensor noise 3;' in each.stdout
+    assert 'recorded at sensor noise' not in each.stderr
     q = load_model(tmp_path / 'each.npz').meta['policy']
     tried = q['selection']['tried']
     assert q['selection']['settings']['state_search'] == 'each'
