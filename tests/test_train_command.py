@@ -267,7 +267,8 @@ def test_the_same_inputs_and_seed_give_a_bit_identical_model(models: dict[str, P
 def test_the_line_for_bags_recorded_at_a_noise_names_their_noises_and_the_default_plan() -> None:
     """Without ``--plan-noise`` the plan is made at the world's default noise, whatever the bags were
     recorded at (measured better: README *Results*); ``ppsr train`` says so in one line naming the
-    recorded noises, a damaged record shown cut short. (The line itself; the test bags carry no noise.)"""
+    recorded noises, a damaged record shown cut short. (The line itself; that ``ppsr train`` prints it:
+    ``test_best_protocol_is_recorded_and_a_mismatch_refused``, on a bag marked as recorded at noise 4.)"""
     from ppsr_ros.cli.train import recorded_noise_note
 
     assert recorded_noise_note([{}, {'world': 'room'}]) is None
