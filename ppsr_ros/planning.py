@@ -28,7 +28,7 @@ already been in (the same state bit for bit), the step takes the best-valued all
 taken there in this episode (the first of equal values), and once every allowed action has been
 taken there, as on a first visit. The caller keeps the memory (:class:`Visits`, one per run of
 episodes). In a noise-free world a greedy policy on a finite-memory state fails almost only by exact
-loops (``results/evaluation/NOTES.md``, item 7); this rule leaves each loop without a random draw.
+loops (``results/evaluation/screen_no_memory/NOTES.md``, item 7); this rule leaves each loop without a random draw.
 Where observations are noisy a state never repeats exactly and the exact rule never acts; with a
 ``revisit_radius`` r > 0 a step counts as a revisit where the episode has been within r of its state
 (Euclidean, in the look-up's scaled coordinates), and the actions taken anywhere within r count as

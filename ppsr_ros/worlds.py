@@ -258,7 +258,7 @@ def _pen_colour(traces: Any, step: int) -> dict[str, Any]:
 # the room's history map projects each image on its 56 leading principal axes: the fewest that keep 99 % of the
 # variance of the recorded images (both layouts' 1000-episode bags; 37 keep 98 %, 126 keep 99.9 %). Chosen by that
 # rule before any closed loop ran; the closed loop then found no loss against all 300 values on either layout and
-# 2.2 x faster evaluation (results/evaluation/NOTES.md). The pen's 12 values are left as they are.
+# 2.2 x faster evaluation (results/evaluation/screen_no_memory/NOTES.md). The pen's 12 values are left as they are.
 _ROOM_HISTORY_COMPONENTS = 56
 register(World('room', _room_env, 255.0, 'room', room_world.N_ACTIONS, 3, 1, _room_rewards, _room_optimal,
                layouts=tuple(room_world.LAYOUTS),

@@ -14,7 +14,8 @@ every setting chosen on selection starts; ``ppsr_ros.protocols``); then the clos
 ``--optimum-starts`` of them), the random agent and the true-pose oracle of each protocol beside;
 and the belief quality of every state kind: position and heading R^2 of a 10-NN regression from the
 state, against the same from the raw last 3 observations. Writes
-``results/evaluation/<task>_seed<s>.json`` (a finished one is kept: rerunning resumes) and
+``results/evaluation/<task>_seed<s>.json`` (a finished one is kept: rerunning resumes it, if it was made
+with the same settings; otherwise the script stops first, naming the setting) and
 ``results/evaluation/README.md``. Models go to ``<out>/models/`` (not committed).
 """
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -93,14 +95,29 @@ def _same_plan(model: PsrModel, proto: str, best: BestSettings, learned: PsrMode
         return False
     if proto == 'paper':
         return True
-    sel = p.get('selection') or {}
-    # none: an older selection; no state_search: planned before it, on the screen; no revisits: without memory;
-    # no radii: the exact rule alone
+    return _plan_record(p, p.get('selection')) == _plan_wanted(best)
+
+
+def _plan_record(policy: dict, selection: dict | None) -> dict | None:
+    """What decides a ``best`` plan's selection, as its record names it (None: an older record without settings)."""
+    sel = selection or {}
     settings = sel.get('settings')
-    return p.get('plan_traces') == best.traces and sel.get('episodes') == best.select_episodes \
-        and sel.get('screen') == best.screen and settings is not None \
-        and _searched({'state_search': 'screen', 'revisits': ['same'], 'revisit_radii': [0.0],
-                       'max_revisit_radius': best.max_revisit_radius, **settings}) == _searched(best.record())
+    if settings is None:
+        return None
+    return {'plan_traces': policy.get('plan_traces'), 'select_episodes': sel.get('episodes'),
+            'screen': sel.get('screen'), 'settings': _searched({**_BEFORE, **settings})}
+
+
+def _plan_wanted(best: BestSettings) -> dict:
+    """:func:`_plan_record` of a plan this run would make."""
+    return {'plan_traces': best.traces, 'select_episodes': best.select_episodes, 'screen': best.screen,
+            'settings': _searched(best.record())}
+
+
+#: what a selection record made before a setting existed ran with: no state_search, on the screen; no revisits,
+#: without memory; no radii, the exact rule alone; no noise, the world's default
+_BEFORE = {'state_search': 'screen', 'revisits': ['same'], 'revisit_radii': [0.0],
+           'max_revisit_radius': BestSettings.max_revisit_radius, 'noise': None}
 
 
 def _searched(record: dict) -> dict:
@@ -109,6 +126,64 @@ def _searched(record: dict) -> dict:
     if record.get('revisits') == ['same']:
         return {k: v for k, v in record.items() if k not in ('revisit_radii', 'max_revisit_radius')}
     return record
+
+
+def _best_settings(args: argparse.Namespace) -> BestSettings:
+    """The ``best`` protocol's settings of this run."""
+    return BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes, state_search=args.state_search,
+                        revisits=tuple(args.revisits), revisit_radii=tuple(args.revisit_radii))
+
+
+def cell_record(result: dict) -> dict:
+    """What decides a cell's figures, as its JSON records it (a cell made before the projection, on all values:
+    ``history_components`` 0; one made before ``dim`` was kept: the d of its agents' names, ``ppsr d=5 best``)."""
+    out = {k: result[k] for k in ('episodes', 'optimum_starts', 'max_steps', 'seed', 'dim') if k in result}
+    named = {int(m.group(1)) for a in result.get('agents', []) if (m := re.search(r' d=(\d+) ', a.get('name', '')))}
+    if 'dim' not in out and len(named) == 1:
+        out['dim'] = named.pop()
+    out['history_components'] = result.get('history_components', 0)
+    policies, selections = result.get('policies', {}), result.get('selection', {})
+    out['models'] = {name: _plan_record(p, selections.get(name)) if p.get('protocol') == 'best' else 'paper'
+                     for name, p in policies.items()}
+    return out
+
+
+def cell_wanted(task: str, seed: int, args: argparse.Namespace) -> dict:
+    """:func:`cell_record` of the cell this run would make for ``task`` and ``seed``."""
+    world = TASKS[task][0]
+    plan = _plan_wanted(_best_settings(args))
+    return {'episodes': args.episodes, 'optimum_starts': min(args.optimum_starts, args.episodes),
+            'max_steps': args.max_steps or get_world(world).max_steps, 'seed': 100 + seed, 'dim': args.dim,
+            'history_components': history_components_for(world, args.history_components),
+            'models': {f'{m}_{p}_seed{seed}': plan if p == 'best' else 'paper'
+                       for m in args.methods for p in args.protocols}}
+
+
+def kept_cell_differs(result: dict, wanted: dict) -> str | None:
+    """Which setting a kept cell was made with that this run asks otherwise, said in one line; None: the same."""
+    kept = cell_record(result)
+    for key, want in wanted.items():
+        if key not in kept:  # not recorded when the cell was made
+            continue
+        have = kept[key]
+        if key != 'models':
+            if have != want:
+                return f'{key} {have} (this run: {want})'
+            continue
+        if sorted(have) != sorted(want):
+            return f'models {", ".join(sorted(have))} (this run: {", ".join(sorted(want))})'
+        for name, plan in want.items():
+            if have[name] != plan:
+                old = have[name] or {}
+                if not old:
+                    return f'{name} planned before its selection settings were recorded'
+                have_s, want_s = old['settings'], plan['settings']
+                diff = [f'{k} {old[k]} (this run: {plan[k]})' for k in ('plan_traces', 'select_episodes', 'screen')
+                        if old[k] != plan[k]]
+                diff += [f'{k} {have_s.get(k, "not searched")} (this run: {want_s.get(k, "not searched")})'
+                         for k in sorted(set(have_s) | set(want_s)) if have_s.get(k) != want_s.get(k)]
+                return f'{name} planned with {"; ".join(diff)}'
+    return None
 
 
 def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: Path) -> dict:
@@ -132,9 +207,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
             print(f'[{task} seed {seed}] learned {method} d={args.dim} in {time.monotonic() - t:.1f} s', flush=True)
         for proto in args.protocols:
             t = time.monotonic()
-            best = BestSettings(traces=args.plan_traces, select_episodes=args.select_episodes,
-                                state_search=args.state_search, revisits=tuple(args.revisits),
-                                revisit_radii=tuple(args.revisit_radii))
+            best = _best_settings(args)
             name = f'{method}_{proto}_seed{seed}'
             planned = out_dir / 'models' / f'{task}_{name}.npz'
             if args.reuse_models and planned.exists() and _same_plan(load_model(planned), proto, best, learned):
@@ -154,7 +227,7 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
                             report=lambda r: print(f'  {r["name"]:44s} mean {r["mean_steps"]:6.1f} success '
                                                    f'{r["success_rate"]:.1%} x opt {r["ratio_to_optimal"]:.2f}',
                                                    flush=True))
-    result.update(task=task, bag=bag, commit=_commit(), history_components=components)
+    result.update(task=task, bag=bag, commit=_commit(), history_components=components, dim=args.dim)
     result['belief_quality'] = {name: belief_quality(m, layout, seed) for name, m in models if '_best_' in name}
     result['policies'] = {name: {k: v for k, v in m.meta['policy'].items() if k != 'selection'}
                           for name, m in models}
@@ -162,7 +235,8 @@ def run_cell(task: str, bag: str, seed: int, args: argparse.Namespace, out_dir: 
     return result
 
 
-def main() -> None:
+def make_parser() -> argparse.ArgumentParser:
+    """The command line (its defaults are the run the README reports)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--bag', action='append', required=True, help='TASK=BAG (TASK: paper, swapped or pen)')
     parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2])
@@ -195,7 +269,11 @@ def main() -> None:
     parser.add_argument('--out', default=str(OUT), help='results folder (default results/evaluation)')
     parser.add_argument('--scheduler', default=None, help='run the cells as Dask tasks: a scheduler address or '
                         'local:N (the cells are independent; each writes its own file)')
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = make_parser().parse_args()
     out_dir = Path(args.out)
     (out_dir / 'models').mkdir(parents=True, exist_ok=True)
     todo = []
@@ -204,6 +282,15 @@ def main() -> None:
         for seed in args.seeds:
             out = out_dir / f'{task}_seed{seed}.json'
             if out.exists():
+                # a kept cell is this run's only when it was made with the same settings (else it would be
+                # reported as this run's): checked for every cell before any runs
+                try:
+                    differs = kept_cell_differs(json.loads(out.read_text()), cell_wanted(task, seed, args))
+                except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+                    raise SystemExit(f'reproduce_paper: {out}: not a cell this script wrote ({e})') from None
+                if differs:
+                    raise SystemExit(f'reproduce_paper: {out} was made with {differs}: give another --out, or '
+                                     'delete the file to make the cell again')
                 print(f'[{task} seed {seed}] done already: {out}', flush=True)
             else:
                 todo.append((task, bag, seed))

@@ -1,9 +1,10 @@
 """The ``best`` protocol's state choice searched per state: another state's own k x gamma grid for a cell's model.
 
-    python scripts/state_search.py plan --cell results/evaluation/paper_seed1.json --model spectral_best \\
-        --learned MODELS/paper_spectral_learned_seed1.npz --state window --out results/evaluation/state_search
-    python scripts/state_search.py finish --cell results/evaluation/paper_seed1.json --model spectral_best \\
-        --planned MODELS/paper_spectral_best_seed1.npz --out results/evaluation/state_search
+    python scripts/state_search.py plan --cell results/evaluation/screen_no_memory/paper_seed1.json \\
+        --model spectral_best --learned MODELS/paper_spectral_learned_seed1.npz --state window \\
+        --out results/evaluation/state_search
+    python scripts/state_search.py finish --cell results/evaluation/screen_no_memory/paper_seed1.json \\
+        --model spectral_best --planned MODELS/paper_spectral_best_seed1.npz --out results/evaluation/state_search
 
 ``best`` screens every state kind at k 4, gamma 0.9 on a fifth of the points and searches the k x gamma
 grid of the winner only (``ppsr_ros.protocols``). ``plan`` runs the protocol with one other state kind

@@ -3,6 +3,7 @@ the very learned model of the run, with the run's protocol and budget (no rclpy)
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -46,3 +47,61 @@ def test_a_kept_plan_is_reused_only_from_its_own_learned_model(small_room_model:
     assert not reproduce_paper._same_plan(before, 'best', best, before)
     before.meta['policy']['selection']['settings']['revisits'] = ['same']
     assert reproduce_paper._same_plan(before, 'best', BestSettings(**SMALL_BEST, revisits=('same',)), before)
+
+
+def _args(*extra: str):  # noqa: ANN202
+    return reproduce_paper.make_parser().parse_args(['--bag', 'paper=unused', *extra])
+
+
+EVALUATION = REPO / 'results' / 'evaluation'
+
+
+def _kept(folder: Path, task: str, seed: int, *extra: str) -> str | None:
+    cell = json.loads((folder / f'{task}_seed{seed}.json').read_text())
+    return reproduce_paper.kept_cell_differs(cell, reproduce_paper.cell_wanted(task, seed, _args(*extra)))
+
+
+def test_a_kept_cell_is_resumed_only_under_the_settings_it_was_made_with() -> None:
+    # the committed round under every default is the default command's, each cell of it
+    for task, extra in (('paper', ()), ('pen', ()), ('swapped', ('--optimum-starts', '300'))):
+        for seed in (0, 1, 2):
+            assert _kept(EVALUATION, task, seed, *extra) is None
+    # the same cells are not another run's: each differing setting is named with both values
+    said = _kept(EVALUATION, 'paper', 0, '--state-search', 'screen')
+    assert said is not None and 'state_search each (this run: screen)' in said
+    assert 'optimum_starts 1000 (this run: 300)' in str(_kept(EVALUATION, 'paper', 0,
+                                                                '--optimum-starts', '300'))
+    assert 'episodes 10000 (this run: 500)' in str(_kept(EVALUATION, 'pen', 1, '--episodes', '500'))
+    assert 'dim 5 (this run: 8)' in str(_kept(EVALUATION, 'pen', 1, '--dim', '8'))
+    assert 'history_components 56 (this run: 0)' in str(_kept(EVALUATION, 'paper', 2,
+                                                               '--history-components', '0'))
+    assert 'models' in str(_kept(EVALUATION, 'paper', 2, '--methods', 'ppsr'))
+    # the round made before those settings existed (no memory, the state on the screen; no dim recorded): the
+    # commands it was made with resume it, the defaults do not
+    old = EVALUATION / 'screen_no_memory'
+    for task, extra in (('paper', ()), ('pen', ()), ('swapped', ('--optimum-starts', '300'))):
+        assert _kept(old, task, 1, '--state-search', 'screen', '--revisits', 'same', *extra) is None
+        assert 'revisits' in str(_kept(old, task, 1, '--state-search', 'screen', *extra))
+    assert 'dim 5 (this run: 8)' in str(_kept(old, 'paper', 0, '--state-search', 'screen', '--revisits', 'same',
+                                              '--dim', '8'))
+    # older still: its plans recorded no selection settings, so no run can say it is the same
+    assert 'planned before its selection settings were recorded' in str(
+        _kept(EVALUATION / 'greedy', 'pen', 0, '--state-search', 'screen', '--revisits', 'same'))
+
+
+def test_the_script_refuses_to_resume_a_cell_of_another_run(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+
+    shutil.copy(EVALUATION / 'pen_seed0.json', tmp_path / 'pen_seed0.json')
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', 'pen=/nonexistent',
+                          '--seeds', '0', '--revisits', 'same', '--out', str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0
+    assert 'pen_seed0.json was made with' in run.stderr
+    assert "revisits ['same', 'next'] (this run: ['same'])" in run.stderr
+    assert run.stderr.count('\n') == 1  # one line, no traceback
+    (tmp_path / 'pen_seed0.json').write_text('{"agents": ')  # not a cell: said so, nothing run
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', 'pen=/nonexistent',
+                          '--seeds', '0', '--out', str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0 and 'not a cell this script wrote' in run.stderr
