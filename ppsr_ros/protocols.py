@@ -250,11 +250,17 @@ def _staged(points: Callable[[dict[str, Any], bool], Transitions], groups: list[
         if chosen is None or best < value:
             chosen, value = gridded, best
     assert chosen is not None, 'no candidates'
-    # a radius matters only to the memory: 'same' is measured at the first radius alone
-    chosen, tried3 = _grid(chosen, {'revisit': cfg.revisits, 'revisit_radius': cfg.revisit_radii,
-                                    'explore': cfg.explores}, lambda c: measured(c, False), cfg, report,
-                           skip=lambda c: c['revisit'] == 'same' and c['revisit_radius'] != cfg.revisit_radii[0])
+    chosen, tried3 = last_stage(chosen, lambda c: measured(c, False), cfg, report)
     return chosen, tried + tried3
+
+
+def last_stage(base: dict[str, Any], run: Callable[[dict[str, Any]], float], cfg: BestSettings, report: Report
+               ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The protocol's last stage on top of ``base`` (a plan's settings): the revisit rules x their radii x the
+    exploration probabilities (:func:`_grid`, growing as it grows). No new plan: they change only how the
+    policy acts. A radius matters only to the memory: ``same`` is measured at the first radius alone."""
+    return _grid(base, {'revisit': cfg.revisits, 'revisit_radius': cfg.revisit_radii, 'explore': cfg.explores}, run,
+                 cfg, report, skip=lambda c: c['revisit'] == 'same' and c['revisit_radius'] != cfg.revisit_radii[0])
 
 
 def _select(candidates: list[dict[str, Any]], run: Callable[[dict[str, Any]], float], report: Report

@@ -1,8 +1,8 @@
 """How much a `best` cell depends on the noise of its ε choice: ε chosen again on more selection starts (no rclpy).
 
     python scripts/explore_selection.py CELLS MODELS [--tasks paper swapped] [--seeds 0 1 2]
-        [--methods ppsr spectral] [--select-episodes 2000] [--revisits same [next]] [--out FILE.json]
-        [--cells-out DIR]
+        [--methods ppsr spectral] [--select-episodes 2000] [--revisits same [next]] [--revisit-radii R ...]
+        [--out FILE.json] [--cells-out DIR]
 
 The `best` protocol chooses its exploration probability ε last, on the same 500 selection starts
 (seed 1000 + training seed) as the rest, and ε needs no new plan (it only changes how the policy
@@ -18,8 +18,10 @@ records as JSON.
 
 ``--revisits same next`` crosses the grid with the revisit rules, as the ``best`` protocol's last stage
 does since 2026-12-20 (:mod:`ppsr_ros.planning`: at a state its episode has been in, the best allowed
-action not yet taken there); with ``--select-episodes 500`` that is the protocol's own last stage on the
-cell's plan (``results/evaluation/revisit/``). The cells were made without memory (``same``).
+action not yet taken there), and ``next`` with the revisit radii of the cell's own selection (0 alone
+where it predates them, as the cells of ``results/evaluation/screen_no_memory/`` do; ``--revisit-radii``
+to give others): the protocol's own last stage (:func:`ppsr_ros.protocols.last_stage`), which with
+``--select-episodes 500`` is the cell's own selection again (``results/evaluation/revisit/``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from ppsr_ros.errors import ModelError  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.planning import REVISITS  # noqa: E402
-from ppsr_ros.protocols import SELECT_SEED, BestSettings, _grid  # noqa: E402
+from ppsr_ros.protocols import SELECT_SEED, BestSettings, last_stage  # noqa: E402
 from ppsr_ros.worlds import get_world  # noqa: E402
 
 
@@ -52,9 +54,11 @@ def _cell(cells: Path, task: str, seed: int) -> dict:
 
 
 def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episodes: int,
-             revisits: tuple[str, ...] = ('same',), check_own: bool = False) -> dict:
-    """One model's ε (and revisit rule) chosen again, and (when it changes) the new choice on the cell's
-    reported starts."""
+             revisits: tuple[str, ...] = ('same',), check_own: bool = False,
+             radii: tuple[float, ...] | None = None) -> dict:
+    """One model's ε (and revisit rule and radius) chosen again, and (when it changes) the new choice on the
+    cell's reported starts. ``radii``: the revisit radii crossed with ``next`` (None: the cell's own; 0 alone
+    where its selection predates them)."""
     name = f'{method}_best_seed{seed}'
     rows = {a.get('model'): a for a in cell['agents']}
     if name not in rows or 'steps' not in rows[name]:
@@ -66,34 +70,39 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     except (OSError, ValueError, ModelError) as exc:
         raise SystemExit(f'explore_selection: {exc}') from None
     policy = model.policy()
-    if (policy.explore, policy.neighbours, policy.revisit) != (row['explore'], row['neighbours'],
-                                                                row.get('revisit', 'same')):
-        raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε {policy.explore}, k '
-                         f'{policy.neighbours}, revisit {policy.revisit} against ε {row["explore"]}, k '
-                         f'{row["neighbours"]}, revisit {row.get("revisit", "same")})')
+    mine = (policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
+    theirs = (row['explore'], row['neighbours'], row.get('revisit', 'same'), row.get('revisit_radius', 0.0))
+    if mine != theirs:
+        raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε, k, revisit, radius '
+                         f'{mine} against {theirs})')
     grid = cell['selection'][name]['settings']
     cfg = BestSettings(explores=tuple(grid['explores']), grow=grid['grow'], max_explore=grid['max_explore'],
-                       revisits=tuple(revisits))
+                       revisits=tuple(revisits),
+                       revisit_radii=tuple(grid.get('revisit_radii', [0.0]) if radii is None else radii),
+                       max_revisit_radius=grid.get('max_revisit_radius', BestSettings.max_revisit_radius))
     place = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'])
 
     def acting(c: dict):  # noqa: ANN202
-        return policy.with_explore(c['explore'], c['revisit'])
+        return policy.with_explore(c['explore'], c['revisit'], c['revisit_radius'])
 
     def run(c: dict) -> float:
         stats, _ = evaluate_agent('belief', policy=acting(c), tracker=model.make_tracker(),
                                   episodes=select_episodes, seed=SELECT_SEED + seed, **place)
         return float(stats.steps.mean())
 
-    chosen, tried = _grid({}, {'revisit': list(cfg.revisits), 'explore': list(cfg.explores)}, run, cfg,
-                          lambda _: None)
-    before_revisit = row.get('revisit', 'same')
+    chosen, tried = last_stage({}, run, cfg, lambda _: None)
+    before_revisit, before_radius = row.get('revisit', 'same'), row.get('revisit_radius', 0.0)
+    radii = any(t['revisit_radius'] for t in tried)
     out = {'task': cell['task'], 'seed': seed, 'model': name, 'model_id': model.meta.get('model_id'),
            'selection': {'seed': SELECT_SEED + seed, 'episodes': select_episodes,
                          'tried': [{'explore': t['explore'], 'mean_steps': t['mean_steps']}
-                                   | ({'revisit': t['revisit']} if len(revisits) > 1 else {}) for t in tried]},
+                                   | ({'revisit': t['revisit']} if len(revisits) > 1 else {})
+                                   | ({'revisit_radius': t['revisit_radius']} if radii else {}) for t in tried]},
            'explore_before': row['explore'], 'explore_after': chosen['explore']}
     if len(revisits) > 1:
         out.update(revisit_before=before_revisit, revisit_after=chosen['revisit'])
+    if radii or before_radius:
+        out.update(revisit_radius_before=before_radius, revisit_radius_after=chosen['revisit_radius'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
     reported = dict(episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell), **place)
@@ -101,9 +110,11 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         own, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), **reported)
         if not np.array_equal(own.steps, before):
             raise SystemExit(f'explore_selection: {model_path} does not give the steps of {name} in the cell')
-    changed = (chosen['explore'], chosen['revisit']) != (row['explore'], before_revisit)
+    changed = (chosen['explore'], chosen['revisit'], chosen['revisit_radius']) != (row['explore'], before_revisit,
+                                                                                  before_radius)
     return _after(out, row, opt, changed, chosen['explore'], chosen['revisit'],
-                  lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0])
+                  lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0],
+                  radius=chosen['revisit_radius'])
 
 
 def _starts(cell: dict) -> np.ndarray:
@@ -112,7 +123,8 @@ def _starts(cell: dict) -> np.ndarray:
     return get_world(cell['world']).make_env(cell['episodes'], layout=cell['layout'], seed=cell['seed']).poses.copy()
 
 
-def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: float, revisit: str, run) -> dict:  # noqa: ANN001
+def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: float, revisit: str, run,  # noqa: ANN001
+           radius: float = 0.0) -> dict:
     """``out`` with the new choice on the reported starts (``run()``, only when ``changed``), paired with the
     cell's ``row``: its figures, the paired difference, and (not written) the steps and the new row."""
     before = np.asarray(row['steps'])
@@ -125,7 +137,7 @@ def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: fl
         out['reported_after'] = {'mean_steps': float(after.mean()), 'success_rate': float(stats.success.mean()),
                                  'ratio_to_optimal': float(after[:len(optimum)].mean() / optimum.mean())}
         new_row = {**row, **stats.summary(), 'steps': after.tolist(), 'explore': explore, 'revisit': revisit,
-                   'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
+                   'revisit_radius': radius, 'ratio_to_optimal': out['reported_after']['ratio_to_optimal']}
     out['paired_after_minus_before'] = paired(before, after)
     out['steps_after_minus_before'] = np.asarray(after) - before  # for the pooled interval; not written
     out['row_after'] = new_row  # for --cells-out; not written
@@ -159,10 +171,11 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
            'selection': {'seed': SELECT_SEED + cell['seed'], 'tried': [t for t in chosen['selection']
                                                                         if 'revisit' in t]},
            'explore_before': row['explore'], 'explore_after': policy.explore,
-           'revisit_before': 'same', 'revisit_after': policy.revisit}
-    changed = (policy.revisit, policy.explore) != ('same', row['explore'])
+           'revisit_before': 'same', 'revisit_after': policy.revisit,
+           'revisit_radius_before': 0.0, 'revisit_radius_after': policy.revisit_radius}
+    changed = (policy.revisit, policy.explore, policy.revisit_radius) != ('same', row['explore'], 0.0)
     return _after(out, row, optimum, changed, policy.explore, policy.revisit,
-                  lambda: evaluate_agent('oracle', policy=policy, **reported)[0])
+                  lambda: evaluate_agent('oracle', policy=policy, **reported)[0], radius=policy.revisit_radius)
 
 
 def study_cell(cell: dict, records: list[dict], commit: str = '') -> dict:
@@ -172,7 +185,8 @@ def study_cell(cell: dict, records: list[dict], commit: str = '') -> dict:
     oracle = rows.pop('oracle_best', None)
     what = ' and '.join([*(['best rows'] if rows else []), *(['best oracle'] if oracle is not None else [])])
     policies = {name: dict(cell.get('policies', {}).get(name, {}), explore=rows[name]['explore'],
-                           revisit=rows[name].get('revisit', 'same')) for name in rows}
+                           revisit=rows[name].get('revisit', 'same'),
+                           revisit_radius=rows[name].get('revisit_radius', 0.0)) for name in rows}
 
     def new(a: dict) -> dict:
         if oracle is not None and a['method'] == 'oracle' and a.get('protocol') == 'best':
@@ -195,6 +209,9 @@ def main() -> int:
     parser.add_argument('--select-episodes', type=int, default=2000)
     parser.add_argument('--revisits', nargs='+', choices=REVISITS, default=['same'],
                         help='revisit rules crossed with the ε grid (default: same, the cells\' own)')
+    parser.add_argument('--revisit-radii', type=float, nargs='+', default=None,
+                        help='radii crossed with revisit next (default: the cell\'s own selection\'s; 0 alone where it '
+                             'predates them)')
     parser.add_argument('--out', type=Path, default=None)
     parser.add_argument('--oracles', action='store_true',
                         help='also plan each cell\'s best oracle again as the protocol now runs (minutes each; '
@@ -218,7 +235,8 @@ def main() -> int:
                 else:
                     rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
                                    args.select_episodes, tuple(dict.fromkeys(args.revisits)),
-                                   check_own=args.cells_out is not None)
+                                   check_own=args.cells_out is not None,
+                                   radii=None if args.revisit_radii is None else tuple(args.revisit_radii))
                 diffs.append(rec.pop('steps_after_minus_before'))
                 by_cell.setdefault((task, seed), []).append(rec)
                 records.append(rec)
@@ -227,6 +245,8 @@ def main() -> int:
                 change = f'{rec["explore_before"]} → {rec["explore_after"]}'
                 if 'revisit_after' in rec:
                     change += f', revisit {rec["revisit_before"]} → {rec["revisit_after"]}'
+                if 'revisit_radius_after' in rec:
+                    change += f', radius {rec["revisit_radius_before"]:g} → {rec["revisit_radius_after"]:g}'
                 table.append(f'| {task} | {method} | {seed} | {change} | '
                              f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
                              f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '

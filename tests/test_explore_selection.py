@@ -19,16 +19,18 @@ import explore_selection  # noqa: E402
 PLACE = dict(world='room', layout='paper', max_steps=100)
 
 
-def _cell(steps: np.ndarray, explore: float, neighbours: int, revisit: str) -> dict:
-    """A cell as reproduce_paper writes it, reduced to what the script reads (30 reported starts of seed 100)."""
+def _cell(steps: np.ndarray, explore: float, neighbours: int, revisit: str, radius: float) -> dict:
+    """A cell as reproduce_paper writes it, reduced to what the script reads (30 reported starts of seed 100;
+    its selection searched the model's own radius alone)."""
     return {'task': 'paper', 'episodes': len(steps), 'seed': 100, **PLACE,
             'agents': [{'method': 'optimal', 'steps': [20] * 10},
                        {'method': 'ppsr', 'model': 'ppsr_best_seed0', 'steps': steps.tolist(), 'explore': explore,
-                        'revisit': revisit, 'neighbours': neighbours, 'mean_steps': float(steps.mean()),
+                        'revisit': revisit, 'revisit_radius': radius, 'neighbours': neighbours,
+                        'mean_steps': float(steps.mean()),
                         'success_rate': 0.5,
                         'ratio_to_optimal': float(steps[:10].mean() / 20)}],
             'selection': {'ppsr_best_seed0': {'settings': {'explores': [0.0, 0.3], 'grow': False,
-                                                           'max_explore': 0.5}}}}
+                                                           'max_explore': 0.5, 'revisit_radii': [radius]}}}}
 
 
 def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones(small_room_model: Path) -> None:
@@ -41,7 +43,7 @@ def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones
         return stats.steps
 
     reported = steps(policy.explore, 30, 100, policy.revisit)
-    cell = _cell(reported, policy.explore, policy.neighbours, policy.revisit)
+    cell = _cell(reported, policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
     for revisits in (('same',), ('same', 'next')):
         rec = explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=40, revisits=revisits)
         tried = {(t.get('revisit', 'same'), t['explore']): t['mean_steps'] for t in rec['selection']['tried']}
@@ -60,16 +62,50 @@ def test_epsilon_is_chosen_on_selection_starts_and_measured_on_the_reported_ones
     assert row['steps'] == steps(rec['explore_after'], 30, 100, rec['revisit_after']).tolist()
     assert (row['explore'], row.get('revisit', 'same')) == (rec['explore_after'], rec['revisit_after'])
     with pytest.raises(SystemExit, match='does not give the steps'):
-        explore_selection.reselect(_cell(reported + 1, policy.explore, policy.neighbours, policy.revisit),
-                                   small_room_model, 'ppsr', 0, select_episodes=10, check_own=True)
+        wrong = _cell(reported + 1, policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
+        explore_selection.reselect(wrong, small_room_model, 'ppsr', 0, select_episodes=10, check_own=True)
 
 
 def test_a_model_that_is_not_the_cells_or_missing_is_refused(small_room_model: Path) -> None:
     policy = load_model(small_room_model).policy()
     other = {'same': 'next', 'next': 'same'}[policy.revisit]
-    for cell in (_cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours, policy.revisit),
-                 _cell(np.full(30, 50), policy.explore, policy.neighbours, other)):
+    for cell in (_cell(np.full(30, 50), policy.explore + 0.1, policy.neighbours, policy.revisit, policy.revisit_radius),
+                 _cell(np.full(30, 50), policy.explore, policy.neighbours, other, policy.revisit_radius)):
         with pytest.raises(SystemExit, match='is not the cell'):
             explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
     with pytest.raises(SystemExit, match='no such model file'):
         explore_selection.reselect(cell, small_room_model.with_name('missing.npz'), 'ppsr', 0, select_episodes=10)
+
+
+def test_the_revisit_radius_is_searched_as_the_protocol_searches_it(small_room_model: Path) -> None:
+    model = load_model(small_room_model)
+    policy = model.policy()
+
+    def steps(explore: float, revisit: str, radius: float, episodes: int, seed: int) -> np.ndarray:
+        stats, _ = evaluate_agent('belief', policy=policy.with_explore(explore, revisit, radius),
+                                  tracker=model.make_tracker(), episodes=episodes, seed=seed, **PLACE)
+        return stats.steps
+
+    reported = steps(policy.explore, policy.revisit, policy.revisit_radius, 30, 100)
+    cell = _cell(reported, policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
+    cell['agents'][1]['revisit_radius'] = policy.revisit_radius
+    cell['selection']['ppsr_best_seed0']['settings']['revisit_radii'] = [0.0, 0.3]  # the cell's own radii
+    rec = explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=40, revisits=('same', 'next'))
+    tried = {(t['revisit'], t.get('revisit_radius', 0.0), t['explore']): t['mean_steps']
+             for t in rec['selection']['tried']}
+    # 'same' at the first radius only (a radius means nothing without the memory); 'next' at every radius
+    assert sorted(tried) == sorted([('same', 0.0, 0.0), ('same', 0.0, 0.3), ('next', 0.0, 0.0), ('next', 0.0, 0.3),
+                                    ('next', 0.3, 0.0), ('next', 0.3, 0.3)])
+    for (revisit, radius, eps), mean in tried.items():  # on the selection starts, each as it acts
+        assert mean == pytest.approx(steps(eps, revisit, radius, 40, 1000).mean())
+    chosen = min(tried, key=tried.get)
+    assert (rec['revisit_after'], rec['revisit_radius_after'], rec['explore_after']) == chosen
+    after = steps(chosen[2], chosen[0], chosen[1], 30, 100)
+    assert rec['reported_after']['mean_steps'] == pytest.approx(after.mean())
+    # given radii replace the cell's; a cell whose row has another radius than the model is not its cell
+    rec = explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10, revisits=('same', 'next'),
+                                     radii=(0.0,))
+    assert {t.get('revisit_radius', 0.0) for t in rec['selection']['tried']} == {0.0}
+    cell['agents'][1]['revisit_radius'] = policy.revisit_radius + 0.1
+    with pytest.raises(SystemExit, match='is not the cell'):
+        explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
