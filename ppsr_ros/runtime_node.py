@@ -39,6 +39,7 @@ import json
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -145,7 +146,9 @@ class RuntimeNode(LifecycleNode):
         self.done = False
         self.failure = ''         # why the last transition failed
         self._active = False      # acting (lifecycle state active)
-        self._entities: list[Any] = []  # what configure created and cleanup destroys
+        # what configure created, each with the call that destroys it: cleanup (or a configure cut short, by a
+        # failure or a SIGINT) destroys exactly what exists
+        self._entities: list[tuple[Any, Callable[[Any], object]]] = []
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._reset_episode_state()
@@ -193,14 +196,16 @@ class RuntimeNode(LifecycleNode):
         self._work: queue.Queue[tuple[int, int, np.ndarray, bool, float] | None] = queue.Queue(maxsize=8)
         self._worker = threading.Thread(target=self._work_loop, name='belief_runtime_worker', daemon=True)
         self._worker.start()
-        self._entities = [
-            self.create_subscription(import_type(self.record.obs_type), self.record.obs_topic,
-                                     self._on_observation, SENSOR),
-            self.create_timer(0.01, self._tick)]
-        self._action_pub = self.create_lifecycle_publisher(Action, 'action', RELIABLE)
-        self._belief_pub = self.create_lifecycle_publisher(Belief, 'belief', RELIABLE)
-        self._pose_pub = self.create_lifecycle_publisher(PoseWithCovarianceStamped, 'pose_estimate', RELIABLE)
-        self._reset = self.create_client(Reset, 'reset')
+        self._own(self.create_subscription(import_type(self.record.obs_type), self.record.obs_topic,
+                                           self._on_observation, SENSOR), self.destroy_subscription)
+        self._own(self.create_timer(0.01, self._tick), self.destroy_timer)
+        self._action_pub = self._own(self.create_lifecycle_publisher(Action, 'action', RELIABLE),
+                                     self.destroy_lifecycle_publisher)
+        self._belief_pub = self._own(self.create_lifecycle_publisher(Belief, 'belief', RELIABLE),
+                                     self.destroy_lifecycle_publisher)
+        self._pose_pub = self._own(self.create_lifecycle_publisher(PoseWithCovarianceStamped, 'pose_estimate',
+                                                                   RELIABLE), self.destroy_lifecycle_publisher)
+        self._reset = self._own(self.create_client(Reset, 'reset'), self.destroy_client)
         self.get_logger().info(f'model {self.path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
                                f'id {self.model_id}) for the {self.world} world; state {self.model.state_kind}, '
                                f'explore {self.policy.explore:g}, '
@@ -271,21 +276,20 @@ class RuntimeNode(LifecycleNode):
         self.done = True
         return super().on_shutdown(state)
 
+    def _own(self, entity: Any, destroy: Callable[[Any], object]) -> Any:
+        """``entity``, kept to be destroyed by ``destroy`` on release."""
+        self._entities.append((entity, destroy))
+        return entity
+
     def _release(self) -> None:
+        """Undo configure, as far as it got (a SIGINT can cut it short anywhere, e.g. while the kernels compile)."""
         self.stop()
         with self._lock:
-            for entity in self._entities:
-                if hasattr(entity, 'cancel'):
+            for entity, destroy in reversed(self._entities):
+                if hasattr(entity, 'cancel'):  # a timer
                     entity.cancel()
-                    self.destroy_timer(entity)
-                else:
-                    self.destroy_subscription(entity)
+                destroy(entity)
             self._entities = []
-            if self.model is not None:
-                self.destroy_lifecycle_publisher(self._action_pub)
-                self.destroy_lifecycle_publisher(self._belief_pub)
-                self.destroy_lifecycle_publisher(self._pose_pub)
-                self.destroy_client(self._reset)
             self.model = self.filter = self.policy = self.tracker = None
             self._reset_episode_state()
 

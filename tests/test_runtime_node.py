@@ -79,3 +79,50 @@ def test_pen_runtime_rejects_bad_pressures(pen_model: Path, executor) -> None:
         assert actions[0].episode == 1 and actions[0].step == 1 and 0 <= actions[0].index < 6
     finally:
         runtime.stop()
+
+
+def test_a_configure_cut_short_releases_what_it_made(pen_model: Path, executor,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGINT can land anywhere in configure (a CI run saw it while the kernels compiled): the node releases
+    what configure had made, no more, and the interrupt goes on (the process's clean stop), not an error."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from ppsr_ros import runtime_node
+    from ppsr_ros.runtime_node import RuntimeNode
+
+    real = runtime_node.load_model
+
+    def interrupted_warm_up(path: str):  # noqa: ANN202  the model loads, its kernels' warm-up is interrupted
+        model = real(path)
+
+        def make_tracker(*args: object, **kwargs: object):  # noqa: ANN202
+            raise KeyboardInterrupt
+
+        model.make_tracker = make_tracker
+        return model
+
+    params = [Parameter('model', value=str(pen_model))]
+    monkeypatch.setattr(runtime_node, 'load_model', interrupted_warm_up)
+    with pytest.raises(KeyboardInterrupt):
+        RuntimeNode(context=executor.context, namespace='/rt_cut_short', parameter_overrides=params)
+    monkeypatch.setattr(runtime_node, 'load_model', real)
+
+    node = RuntimeNode(context=executor.context, namespace='/rt_cut_short_managed',
+                       parameter_overrides=[*params, Parameter('autostart', value=False)])
+    try:
+        def topics() -> set[str]:
+            return {p.topic_name for p in node.publishers}
+
+        before = topics()  # the node's own (rosout, parameter events, lifecycle): not configure's
+        node._load()  # what configure had made when a SIGINT cut it short after loading the model  # noqa: SLF001
+        node._release()  # noqa: SLF001
+        assert node.model is None and topics() == before
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        made = topics() - before
+        assert {'/rt_cut_short_managed/action', '/rt_cut_short_managed/belief',
+                '/rt_cut_short_managed/pose_estimate'} <= made
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert topics() == before and node.model is None
+    finally:
+        node.destroy_node()
