@@ -83,7 +83,7 @@ def test_pen_runtime_rejects_bad_pressures(pen_model: Path, executor) -> None:
 
 def test_a_configure_cut_short_releases_what_it_made(pen_model: Path, executor,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    """A SIGINT can land anywhere in configure (a CI run saw it while the kernels compiled): the node releases
+    """A SIGINT can land anywhere in configure (make test saw it once while the kernels compiled): the node releases
     what configure had made, no more, and the interrupt goes on (the process's clean stop), not an error."""
     from rclpy.lifecycle import TransitionCallbackReturn
     from rclpy.parameter import Parameter
