@@ -137,7 +137,7 @@ def _best_settings(args: argparse.Namespace) -> BestSettings:
 def cell_record(result: dict) -> dict:
     """What decides a cell's figures, as its JSON records it (a cell made before the projection, on all values:
     ``history_components`` 0; one made before ``dim`` was kept: the d of its agents' names, ``ppsr d=5 best``)."""
-    out = {k: result[k] for k in ('episodes', 'optimum_starts', 'max_steps', 'seed', 'dim') if k in result}
+    out = {k: result[k] for k in ('bag', 'episodes', 'optimum_starts', 'max_steps', 'seed', 'dim') if k in result}
     named = {int(m.group(1)) for a in result.get('agents', []) if (m := re.search(r' d=(\d+) ', a.get('name', '')))}
     if 'dim' not in out and len(named) == 1:
         out['dim'] = named.pop()
@@ -148,11 +148,11 @@ def cell_record(result: dict) -> dict:
     return out
 
 
-def cell_wanted(task: str, seed: int, args: argparse.Namespace) -> dict:
-    """:func:`cell_record` of the cell this run would make for ``task`` and ``seed``."""
+def cell_wanted(task: str, bag: str, seed: int, args: argparse.Namespace) -> dict:
+    """:func:`cell_record` of the cell this run would make for ``task`` from ``bag`` (as given) and ``seed``."""
     world = TASKS[task][0]
     plan = _plan_wanted(_best_settings(args))
-    return {'episodes': args.episodes, 'optimum_starts': min(args.optimum_starts, args.episodes),
+    return {'bag': bag, 'episodes': args.episodes, 'optimum_starts': min(args.optimum_starts, args.episodes),
             'max_steps': args.max_steps or get_world(world).max_steps, 'seed': 100 + seed, 'dim': args.dim,
             'history_components': history_components_for(world, args.history_components),
             'models': {f'{m}_{p}_seed{seed}': plan if p == 'best' else 'paper'
@@ -285,7 +285,7 @@ def main() -> None:
                 # a kept cell is this run's only when it was made with the same settings (else it would be
                 # reported as this run's): checked for every cell before any runs
                 try:
-                    differs = kept_cell_differs(json.loads(out.read_text()), cell_wanted(task, seed, args))
+                    differs = kept_cell_differs(json.loads(out.read_text()), cell_wanted(task, bag, seed, args))
                 except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
                     raise SystemExit(f'reproduce_paper: {out}: not a cell this script wrote ({e})') from None
                 if differs:

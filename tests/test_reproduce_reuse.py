@@ -56,9 +56,15 @@ def _args(*extra: str):  # noqa: ANN202
 EVALUATION = REPO / 'results' / 'evaluation'
 
 
-def _kept(folder: Path, task: str, seed: int, *extra: str) -> str | None:
+BAGS = {'paper': '/tmp/evalbags/room_paper_1000x25', 'swapped': '/tmp/evalbags/room_swapped_1000x25',
+        'pen': '/tmp/evalbags/pen_1000x25'}  # the README's bags, as the cells record them
+#: the previous round's room cells were learned from bags of an earlier recording
+OLD_BAGS = {**BAGS, 'paper': '/tmp/exp/room_paper_1000', 'swapped': '/tmp/exp/room_swapped_1000'}
+
+
+def _kept(folder: Path, task: str, seed: int, *extra: str, bags: dict[str, str] = BAGS) -> str | None:
     cell = json.loads((folder / f'{task}_seed{seed}.json').read_text())
-    return reproduce_paper.kept_cell_differs(cell, reproduce_paper.cell_wanted(task, seed, _args(*extra)))
+    return reproduce_paper.kept_cell_differs(cell, reproduce_paper.cell_wanted(task, bags[task], seed, _args(*extra)))
 
 
 def test_a_kept_cell_is_resumed_only_under_the_settings_it_was_made_with() -> None:
@@ -80,13 +86,16 @@ def test_a_kept_cell_is_resumed_only_under_the_settings_it_was_made_with() -> No
     # commands it was made with resume it, the defaults do not
     old = EVALUATION / 'screen_no_memory'
     for task, extra in (('paper', ()), ('pen', ()), ('swapped', ('--optimum-starts', '300'))):
-        assert _kept(old, task, 1, '--state-search', 'screen', '--revisits', 'same', *extra) is None
-        assert 'revisits' in str(_kept(old, task, 1, '--state-search', 'screen', *extra))
+        assert _kept(old, task, 1, '--state-search', 'screen', '--revisits', 'same', *extra, bags=OLD_BAGS) is None
+        assert 'revisits' in str(_kept(old, task, 1, '--state-search', 'screen', *extra, bags=OLD_BAGS))
     assert 'dim 5 (this run: 8)' in str(_kept(old, 'paper', 0, '--state-search', 'screen', '--revisits', 'same',
-                                              '--dim', '8'))
+                                              '--dim', '8', bags=OLD_BAGS))
+    # nor from another bag: the same settings on the README's new recording are another cell
+    assert 'bag /tmp/exp/room_paper_1000 (this run: /tmp/evalbags/room_paper_1000x25)' in str(
+        _kept(old, 'paper', 1, '--state-search', 'screen', '--revisits', 'same'))
     # older still: its plans recorded no selection settings, so no run can say it is the same
     assert 'planned before its selection settings were recorded' in str(
-        _kept(EVALUATION / 'greedy', 'pen', 0, '--state-search', 'screen', '--revisits', 'same'))
+        _kept(EVALUATION / 'greedy', 'pen', 0, '--state-search', 'screen', '--revisits', 'same', bags=OLD_BAGS))
 
 
 def test_the_script_refuses_to_resume_a_cell_of_another_run(tmp_path: Path) -> None:
@@ -94,7 +103,7 @@ def test_the_script_refuses_to_resume_a_cell_of_another_run(tmp_path: Path) -> N
     import subprocess
 
     shutil.copy(EVALUATION / 'pen_seed0.json', tmp_path / 'pen_seed0.json')
-    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', 'pen=/nonexistent',
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', f'pen={BAGS["pen"]}',
                           '--seeds', '0', '--revisits', 'same', '--out', str(tmp_path)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode != 0
@@ -102,6 +111,6 @@ def test_the_script_refuses_to_resume_a_cell_of_another_run(tmp_path: Path) -> N
     assert "revisits ['same', 'next'] (this run: ['same'])" in run.stderr
     assert run.stderr.count('\n') == 1  # one line, no traceback
     (tmp_path / 'pen_seed0.json').write_text('{"agents": ')  # not a cell: said so, nothing run
-    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', 'pen=/nonexistent',
+    run = subprocess.run([sys.executable, str(REPO / 'scripts' / 'reproduce_paper.py'), '--bag', f'pen={BAGS["pen"]}',
                           '--seeds', '0', '--out', str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert run.returncode != 0 and 'not a cell this script wrote' in run.stderr
