@@ -92,16 +92,16 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
 
     chosen, tried = last_stage({}, run, cfg, lambda _: None)
     before_revisit, before_radius = row.get('revisit', 'same'), row.get('revisit_radius', 0.0)
-    radii = any(t['revisit_radius'] for t in tried)
+    any_radius = any(t['revisit_radius'] for t in tried)  # a radius was searched: say which each trial had
     out = {'task': cell['task'], 'seed': seed, 'model': name, 'model_id': model.meta.get('model_id'),
            'selection': {'seed': SELECT_SEED + seed, 'episodes': select_episodes,
                          'tried': [{'explore': t['explore'], 'mean_steps': t['mean_steps']}
                                    | ({'revisit': t['revisit']} if len(revisits) > 1 else {})
-                                   | ({'revisit_radius': t['revisit_radius']} if radii else {}) for t in tried]},
+                                   | ({'revisit_radius': t['revisit_radius']} if any_radius else {}) for t in tried]},
            'explore_before': row['explore'], 'explore_after': chosen['explore']}
     if len(revisits) > 1:
         out.update(revisit_before=before_revisit, revisit_after=chosen['revisit'])
-    if radii or before_radius:
+    if any_radius or before_radius:
         out.update(revisit_radius_before=before_radius, revisit_radius_after=chosen['revisit_radius'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
