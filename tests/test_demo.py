@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -20,6 +19,11 @@ def _session(sid: int) -> list[str]:
     """Processes still in the demo's session (every node it started inherits it)."""
     out = subprocess.run(['ps', '-eo', 'sid=,pid=,args='], capture_output=True, text=True).stdout
     return [line for line in out.splitlines() if line.split()[0] == str(sid)]
+
+
+def _partial(out: Path) -> list[Path]:
+    """The demo's recording in progress (its bag folder is ``room_bag.partial`` until the recording is complete)."""
+    return sorted((out / 'work').glob('room_bag.partial/*.mcap'))
 
 
 def test_tiny_demo_writes_the_report(tmp_path: Path) -> None:
@@ -47,8 +51,10 @@ def test_ctrl_c_leaves_nothing_running_and_nothing_half_made(tmp_path: Path) -> 
     proc = subprocess.Popen([sys.executable, '-m', 'ppsr_ros.demo', '--preset', 'default', '--out', str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        assert wait_for(lambda: any((out / 'work').glob('room_bag.partial/*.mcap')), 60.0)
-        time.sleep(1.0)
+        assert wait_for(lambda: any(_partial(out)), 60.0)
+        opened = _partial(out)[0].stat().st_size
+        # interrupted once the recorder has flushed messages into the bag: mid-recording, not before it
+        assert wait_for(lambda: _partial(out)[0].stat().st_size > opened, 60.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
         _, err = proc.communicate(timeout=60)
     finally:
@@ -57,5 +63,6 @@ def test_ctrl_c_leaves_nothing_running_and_nothing_half_made(tmp_path: Path) -> 
     assert proc.returncode == 130, err
     assert 'demo interrupted' in err
     assert wait_for(lambda: not _session(proc.pid), 15.0), _session(proc.pid)
-    assert not (out / 'work' / 'room_bag').exists()          # only the .partial recording
+    assert not (out / 'work' / 'room_bag').exists()          # only the .partial recording, kept
+    assert _partial(out) and _partial(out)[0].stat().st_size > opened
     assert not list((out / 'work').glob('*.npz')) and not (out / 'README.md').exists()
