@@ -36,6 +36,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from ppsr_msgs.msg import Action
 from sensor_msgs.msg import Image
+from ppsr_ros.node_util import try_shutdown
 from ppsr_ros.qos import RELIABLE, SENSOR
 rclpy.init()
 node = rclpy.create_node('echo', namespace='{ns}')
@@ -49,7 +50,7 @@ try:
     rclpy.spin(node)
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
-rclpy.try_shutdown()
+try_shutdown()  # the package's: a Ctrl-C racing rclpy's own shutdown is not an error (ros2/rclpy#1352)
 '''
 
 
