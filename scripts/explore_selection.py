@@ -144,10 +144,12 @@ def _after(out: dict, row: dict, optimum: np.ndarray, changed: bool, explore: fl
     return out
 
 
-def reselect_oracle(cell: dict, seed: int) -> dict:
+def reselect_oracle(cell: dict, seed: int, settings: BestSettings | None = None) -> dict:
     """The cell's ``best`` oracle planned again by the protocol as it now runs (its last stage with the revisit
-    rules), checked to make the cell's choices of rewards, k and gamma; where its (revisit, ε) differs from the
-    cell's, run on the reported starts and paired with the cell's oracle steps."""
+    rules), checked to make the cell's choices of rewards, k and gamma and, replayed with the cell's own ε and
+    revisit rule (``same`` in a cell made before the memory), to give the cell's steps; where its (revisit, ε,
+    radius) differs from the cell's, run on the reported starts and paired with the cell's oracle steps.
+    ``settings``: the protocol's (its defaults, as the cells were made, unless given)."""
     from ppsr_ros.protocols import cached_oracle
 
     row = next(a for a in cell['agents'] if a['method'] == 'oracle' and a.get('protocol') == 'best')
@@ -155,7 +157,7 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
     budget = [p for p in cell['policies'].values() if p.get('protocol') == 'best']
     traces, steps = max(int(p['plan_traces']) for p in budget), max(int(p['plan_steps']) for p in budget)
     policy, chosen = cached_oracle(cell['world'], layout=cell['layout'], protocol='best', seed=cell['seed'],
-                                   traces=traces, steps=steps)
+                                   traces=traces, steps=steps, settings=settings)
     mine = (chosen['rewards'], policy.neighbours, policy.gamma)
     if mine != (row['rewards'], row['neighbours'], row['gamma']):
         raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again chose {mine}, '
@@ -163,7 +165,8 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
     reported = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'],
                     episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell))
     before = np.asarray(row['steps'])
-    own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], 'same'), **reported)
+    revisit, radius = row.get('revisit', 'same'), float(row.get('revisit_radius', 0.0))  # cells before the memory: same
+    own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], revisit, radius), **reported)
     if not np.array_equal(own.steps, before):
         raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again does not give '
                          'the cell\'s steps')
@@ -171,9 +174,9 @@ def reselect_oracle(cell: dict, seed: int) -> dict:
            'selection': {'seed': SELECT_SEED + cell['seed'], 'tried': [t for t in chosen['selection']
                                                                         if 'revisit' in t]},
            'explore_before': row['explore'], 'explore_after': policy.explore,
-           'revisit_before': 'same', 'revisit_after': policy.revisit,
-           'revisit_radius_before': 0.0, 'revisit_radius_after': policy.revisit_radius}
-    changed = (policy.revisit, policy.explore, policy.revisit_radius) != ('same', row['explore'], 0.0)
+           'revisit_before': revisit, 'revisit_after': policy.revisit,
+           'revisit_radius_before': radius, 'revisit_radius_after': policy.revisit_radius}
+    changed = (policy.revisit, policy.explore, policy.revisit_radius) != (revisit, row['explore'], radius)
     return _after(out, row, optimum, changed, policy.explore, policy.revisit,
                   lambda: evaluate_agent('oracle', policy=policy, **reported)[0], radius=policy.revisit_radius)
 

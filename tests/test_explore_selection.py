@@ -109,3 +109,34 @@ def test_the_revisit_radius_is_searched_as_the_protocol_searches_it(small_room_m
     cell['agents'][1]['revisit_radius'] = policy.revisit_radius + 0.1
     with pytest.raises(SystemExit, match='is not the cell'):
         explore_selection.reselect(cell, small_room_model, 'ppsr', 0, select_episodes=10)
+
+
+@pytest.mark.parametrize('memory', [True, False], ids=['cell with memory', 'cell before the memory'])
+def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) -> None:
+    from ppsr_ros.protocols import BestSettings, cached_oracle
+
+    settings = BestSettings(select_episodes=40)
+    policy, chosen = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3,
+                                   settings=settings)
+    if not memory:  # a cell made before the memory: its oracle row says nothing of a revisit rule
+        policy = policy.with_explore(policy.explore, 'same', 0.0)
+    stats, _ = evaluate_agent('oracle', policy=policy, episodes=30, seed=100, **PLACE)
+    row = {'method': 'oracle', 'protocol': 'best', 'steps': stats.steps.tolist(), 'rewards': chosen['rewards'],
+           'neighbours': policy.neighbours, 'gamma': policy.gamma, 'explore': policy.explore,
+           'mean_steps': float(stats.steps.mean()), 'success_rate': float(stats.success.mean()),
+           'ratio_to_optimal': float(stats.steps[:10].mean() / 20)}
+    if memory:
+        row.update(revisit=policy.revisit, revisit_radius=policy.revisit_radius)
+    cell = {'task': 'paper', 'episodes': 30, 'seed': 100, **PLACE,
+            'agents': [{'method': 'optimal', 'steps': [20] * 10}, row],
+            'policies': {'ppsr_best_seed0': {'protocol': 'best', 'plan_traces': 300, 'plan_steps': 3}}}
+    rec = explore_selection.reselect_oracle(cell, 0, settings)
+    assert (rec['revisit_before'], rec['revisit_radius_before']) == (row.get('revisit', 'same'),
+                                                                      row.get('revisit_radius', 0.0))
+    planned, _ = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3, settings=settings)
+    assert (rec['revisit_after'], rec['explore_after']) == (planned.revisit, planned.explore)
+    if memory:  # planned again as the cell was: nothing changes, nothing is run again
+        assert rec['reported_after'] == rec['reported_before'] and rec['paired_after_minus_before'][0] == 0.0
+    row['steps'] = (stats.steps + 1).tolist()
+    with pytest.raises(SystemExit, match="does not give the cell's steps"):
+        explore_selection.reselect_oracle(cell, 0, settings)
