@@ -133,7 +133,8 @@ def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) ->
     rec = explore_selection.reselect_oracle(cell, 0, settings)
     assert (rec['revisit_before'], rec['revisit_radius_before']) == (row.get('revisit', 'same'),
                                                                       row.get('revisit_radius', 0.0))
-    planned, _ = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3, settings=settings)
+    planned, _ = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3,
+                               settings=settings)
     assert (rec['revisit_after'], rec['explore_after']) == (planned.revisit, planned.explore)
     if memory:  # planned again as the cell was: nothing changes, nothing is run again
         assert rec['reported_after'] == rec['reported_before'] and rec['paired_after_minus_before'][0] == 0.0
