@@ -138,6 +138,10 @@ def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) ->
     assert (rec['revisit_after'], rec['explore_after']) == (planned.revisit, planned.explore)
     if memory:  # planned again as the cell was: nothing changes, nothing is run again
         assert rec['reported_after'] == rec['reported_before'] and rec['paired_after_minus_before'][0] == 0.0
+    elif (planned.revisit, planned.explore, planned.revisit_radius) != ('same', policy.explore, 0.0):
+        after, _ = evaluate_agent('oracle', policy=planned, episodes=30, seed=100, **PLACE)  # the new choice, run
+        assert rec['reported_after']['mean_steps'] == pytest.approx(after.steps.mean())
+        assert rec['paired_after_minus_before'][0] == pytest.approx((after.steps - stats.steps).mean())
     row['steps'] = (stats.steps + 1).tolist()
     with pytest.raises(SystemExit, match="does not give the cell's steps"):
         explore_selection.reselect_oracle(cell, 0, settings)
