@@ -71,7 +71,7 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         raise SystemExit(f'explore_selection: {exc}') from None
     policy = model.policy()
     mine = (policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
-    theirs = (row['explore'], row['neighbours'], row.get('revisit', 'same'), row.get('revisit_radius', 0.0))
+    theirs = (row['explore'], row['neighbours'], *_revisit(row))
     if mine != theirs:
         raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε, k, revisit, radius '
                          f'{mine} against {theirs})')
@@ -91,7 +91,7 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         return float(stats.steps.mean())
 
     chosen, tried = last_stage({}, run, cfg, lambda _: None)
-    before_revisit, before_radius = row.get('revisit', 'same'), row.get('revisit_radius', 0.0)
+    before_revisit, before_radius = _revisit(row)
     any_radius = any(t['revisit_radius'] for t in tried)  # a radius was searched: say which each trial had
     out = {'task': cell['task'], 'seed': seed, 'model': name, 'model_id': model.meta.get('model_id'),
            'selection': {'seed': SELECT_SEED + seed, 'episodes': select_episodes,
@@ -115,6 +115,11 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     return _after(out, row, opt, changed, chosen['explore'], chosen['revisit'],
                   lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0],
                   radius=chosen['revisit_radius'])
+
+
+def _revisit(row: dict) -> tuple[str, float]:
+    """A cell row's revisit rule and radius (``same``, 0 in a row written before the memory or the radius)."""
+    return row.get('revisit', 'same'), float(row.get('revisit_radius', 0.0))
 
 
 def _starts(cell: dict) -> np.ndarray:
@@ -165,7 +170,7 @@ def reselect_oracle(cell: dict, seed: int, settings: BestSettings | None = None)
     reported = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'],
                     episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell))
     before = np.asarray(row['steps'])
-    revisit, radius = row.get('revisit', 'same'), float(row.get('revisit_radius', 0.0))  # cells before the memory: same
+    revisit, radius = _revisit(row)
     own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], revisit, radius), **reported)
     if not np.array_equal(own.steps, before):
         raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again does not give '
@@ -187,9 +192,11 @@ def study_cell(cell: dict, records: list[dict], commit: str = '') -> dict:
     rows = {r['model']: r.pop('row_after') for r in records}
     oracle = rows.pop('oracle_best', None)
     what = ' and '.join([*(['best rows'] if rows else []), *(['best oracle'] if oracle is not None else [])])
-    policies = {name: dict(cell.get('policies', {}).get(name, {}), explore=rows[name]['explore'],
-                           revisit=rows[name].get('revisit', 'same'),
-                           revisit_radius=rows[name].get('revisit_radius', 0.0)) for name in rows}
+    policies = {}
+    for name, r in rows.items():
+        revisit, radius = _revisit(r)
+        policies[name] = dict(cell.get('policies', {}).get(name, {}), explore=r['explore'], revisit=revisit,
+                              revisit_radius=radius)
 
     def new(a: dict) -> dict:
         if oracle is not None and a['method'] == 'oracle' and a.get('protocol') == 'best':

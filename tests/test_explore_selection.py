@@ -116,10 +116,11 @@ def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) ->
     from ppsr_ros.protocols import BestSettings, cached_oracle
 
     settings = BestSettings(select_episodes=40)
-    policy, chosen = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3,
-                                   settings=settings)
-    if not memory:  # a cell made before the memory: its oracle row says nothing of a revisit rule
-        policy = policy.with_explore(policy.explore, 'same', 0.0)
+    planned, chosen = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3,
+                                    settings=settings)
+    policy = planned  # the cell's oracle; a cell made before the memory: its row says nothing of a revisit rule
+    if not memory:
+        policy = planned.with_explore(planned.explore, 'same', 0.0)
     stats, _ = evaluate_agent('oracle', policy=policy, episodes=30, seed=100, **PLACE)
     row = {'method': 'oracle', 'protocol': 'best', 'steps': stats.steps.tolist(), 'rewards': chosen['rewards'],
            'neighbours': policy.neighbours, 'gamma': policy.gamma, 'explore': policy.explore,
@@ -133,8 +134,6 @@ def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) ->
     rec = explore_selection.reselect_oracle(cell, 0, settings)
     assert (rec['revisit_before'], rec['revisit_radius_before']) == (row.get('revisit', 'same'),
                                                                       row.get('revisit_radius', 0.0))
-    planned, _ = cached_oracle('room', layout='paper', protocol='best', seed=100, traces=300, steps=3,
-                               settings=settings)
     assert (rec['revisit_after'], rec['explore_after']) == (planned.revisit, planned.explore)
     if memory:  # planned again as the cell was: nothing changes, nothing is run again
         assert rec['reported_after'] == rec['reported_before'] and rec['paired_after_minus_before'][0] == 0.0

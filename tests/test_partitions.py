@@ -185,6 +185,7 @@ def test_ppsr_evaluate_on_a_local_cluster_has_the_single_process_outcomes(small_
     from ppsr_ros.evaluation import run_evaluation
 
     models = [('m', load_model(small_room_model))]
+    # seed 0: the evaluate command's test (test_planning) then finds this model's best oracle in the session cache
     common = dict(episodes=300, seed=0, max_steps=40, optimum_starts=10, keep_steps=True)
     single = run_evaluation(models, **common)
     with DaskRunner('local:2') as runner:
