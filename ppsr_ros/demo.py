@@ -159,8 +159,9 @@ def _report(out: Path, preset: str, cfg: dict[str, Any], result: dict[str, Any],
              f'centres, each history image on its {history_components_for("room")} leading '
              f'principal axes, at most {cfg["traces"]} traces of 7 steps), planned each under the paper protocol and '
              f'ours (`best`: {cfg["plan_traces"]} simulated walks for the belief points, settings chosen on '
-             f'{cfg["select_episodes"]} selection starts) and evaluated on {result["episodes"]} random starts (cap '
-             f'{result["max_steps"]} steps; the optimum on the first {result["optimum_starts"]}).', '',
+             f'{cfg["select_episodes"]} selection starts, as the `best` oracle\'s) and evaluated on '
+             f'{result["episodes"]} random starts (cap {result["max_steps"]} steps; the optimum on the first '
+             f'{result["optimum_starts"]}).', '',
              '| agent | mean steps | median steps | success | x optimum | mean reward |',
              '| --- | --- | --- | --- | --- | --- |']
     for a in result['agents']:

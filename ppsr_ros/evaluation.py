@@ -231,6 +231,34 @@ def run_agent(kind: str, *, common: dict[str, Any], starts: FloatArray, model: A
                         np.concatenate([p.reward for p in parts]))
 
 
+def _oracles(models: Sequence[tuple[str, Any]]) -> list[tuple[str, int, int, Any, list[str]]]:
+    """The oracles an evaluation of ``models`` plans, by protocol (``best`` before ``paper``), each as
+    ``(protocol, traces, steps, settings, model names)``: one per budget and (``best``) per selection
+    (:func:`ppsr_ros.protocols.oracle_settings`), so that each oracle is planned as its models were.
+
+    Raises:
+        PpsrError: naming a ``best`` model whose selection record is not one.
+    """
+    from ppsr_ros.errors import PpsrError
+    from ppsr_ros.protocols import oracle_settings
+
+    out: list[tuple[str, int, int, Any, list[str]]] = []
+    for name, m in models:
+        p = m.meta['policy']
+        proto = p.get('protocol', 'paper')
+        try:
+            settings = oracle_settings(p) if proto == 'best' else None
+        except ValueError as exc:
+            raise PpsrError(f'{name}: {exc}') from None
+        key = (proto, int(p['plan_traces']), int(p['plan_steps']), settings)
+        same = [o for o in out if o[:4] == key]
+        if same:
+            same[0][4].append(name)
+        else:
+            out.append((*key, [name]))
+    return sorted(out, key=lambda o: o[0])
+
+
 def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: int, max_steps: int,
                    layout: str | None = None, subsets: bool | Collection[str] = False,
                    optimum_starts: int | None = 500, keep_steps: bool = False,
@@ -238,22 +266,23 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
                    shares: int = 1, noise: float | None = None) -> dict[str, Any]:
     """The closed-loop evaluation of some models (``(name, PsrModel)`` pairs) on the same starts.
 
-    Rows: the exact optimum (on the first ``optimum_starts`` starts; every row's ``ratio_to_optimal``
-    is its mean steps on those starts over the optimum's); the random agent; the oracle -- the same
-    planner on the true pose, with as many belief points as the models, one per planning protocol
-    among the models (``paper``: the paper's settings; ``best``: k and gamma chosen on selection
-    starts); each model on the state its policy was planned on. ``keep_steps``: each row also holds
-    its per-episode ``steps`` (for paired comparisons). ``runner``/``shares``: each agent's starts are
-    split into ``shares`` tasks on a runner (a Dask cluster: ``ppsr evaluate --scheduler``), with the
-    same per-start outcomes as in one process. With ``subsets``: every coordinate
-    subset of each model is re-planned and run on selection episodes (seed + 1000, a tenth as many),
-    and the best one is reported on these episodes as another row. ``subsets`` may name the models
-    to do this for (default: all or none). ``noise``: the sensors' noise of every episode (the world's
-    default when None). The goal is judged on the image as the robot sees it, so at a noise a start at the
-    goal's edge can end a step sooner or later for any agent; the optimum is the noiseless one.
+    Rows: the exact optimum (on the first ``optimum_starts`` starts; every row's ``ratio_to_optimal`` is its mean
+    steps on those starts over the optimum's); the random agent; the oracle -- the same planner on the true pose,
+    with as many belief points as the models, one per planning protocol among the models (``paper``: the paper's
+    settings; ``best``: its settings chosen on as many selection starts, over the same grids, as the models' own
+    record says they were), one per budget and selection where the models of a protocol differ (then named ``oracle
+    (true pose, best, as <models>)``); each model on the state its policy was planned on. ``keep_steps``: each row
+    also holds its per-episode ``steps`` (for paired comparisons). ``runner``/``shares``: each agent's starts are
+    split into ``shares`` tasks on a runner (a Dask cluster: ``ppsr evaluate --scheduler``), with the same per-start
+    outcomes as in one process. With ``subsets``: every coordinate subset of each model is re-planned and run on
+    selection episodes (seed + 1000, a tenth as many), and the best one is reported on these episodes as another
+    row. ``subsets`` may name the models to do this for (default: all or none). ``noise``: the sensors' noise of
+    every episode (the world's default when None). The goal is judged on the image as the robot sees it, so at a
+    noise a start at the goal's edge can end a step sooner or later for any agent; the optimum is the noiseless one.
 
     Raises:
-        PpsrError: for models of different worlds, without a policy, or with an unconverged one.
+        PpsrError: for models of different worlds, without a policy, with an unconverged one, or with a ``best``
+            selection record that is not one.
     """
     from ppsr_ros.errors import PpsrError
     from ppsr_ros.protocols import SELECT_SEED, cached_oracle, plan
@@ -268,6 +297,7 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
         if not m.has_policy:
             raise PpsrError(f'{name}: has no policy (trained with --no-plan)')
         m.policy().require_converged()
+    oracles = _oracles(models)  # a selection record that is not one is refused before any start is run
     common = dict(world=world, layout=layout, episodes=episodes, seed=seed, max_steps=max_steps, noise=noise)
     rows: list[dict[str, Any]] = []
     selections: dict[str, Any] = {}
@@ -292,19 +322,16 @@ def run_evaluation(models: Sequence[tuple[str, Any]], *, episodes: int, seed: in
     starts = get_world(world).make_env(episodes, layout=layout, seed=seed).poses.copy()
     spread = dict(common=common, starts=starts, runner=runner, shares=shares)
     add('random', 'random', [], run_agent('random', **spread))
-    protocols: dict[str, tuple[int, int]] = {}
-    for _, m in models:
-        p = m.meta['policy']
-        proto = p.get('protocol', 'paper')
-        n, k = protocols.get(proto, (0, 0))
-        protocols[proto] = (max(n, int(p['plan_traces'])), max(k, int(p['plan_steps'])))
-    for proto, (n_plan, steps) in sorted(protocols.items()):
-        oracle, chosen = cached_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps)
+    for proto, n_plan, steps, settings, names in oracles:
+        oracle, chosen = cached_oracle(world, layout=layout, protocol=proto, seed=seed, traces=n_plan, steps=steps,
+                                       settings=settings)
         oracle.require_converged()
-        add(f'oracle (true pose, {proto})', 'oracle', [], run_agent('oracle', policy=oracle, **spread),
+        alike = sum(o[0] == proto for o in oracles) > 1  # oracles of one protocol: named by their models
+        label = f'oracle (true pose, {proto}' + (f', as {", ".join(names)})' if alike else ')')
+        add(label, 'oracle', [], run_agent('oracle', policy=oracle, **spread),
             protocol=proto, belief_points=len(oracle.actions), neighbours=oracle.neighbours, gamma=oracle.gamma,
             explore=oracle.explore, revisit=oracle.revisit, revisit_radius=oracle.revisit_radius,
-            rewards=chosen['rewards'])
+            rewards=chosen['rewards'], **({'select_episodes': settings.select_episodes} if settings else {}))
     with_subsets = {n for n, _ in models} if subsets is True else set() if subsets is False else set(subsets)
     for name, m in models:
         method, d = m.meta['method'], int(m.meta['dim'])

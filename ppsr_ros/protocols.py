@@ -35,8 +35,8 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -50,9 +50,9 @@ from ppsr_ros.states import STATE_KINDS, StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import REWARD_SCHEMES, get_world
 
-__all__ = ['PROTOCOLS', 'SELECT_SEED', 'STATE_SEARCHES', 'BestSettings', 'belief_experience', 'cached_oracle',
-           'check_noise', 'oracle_experience', 'plan', 'plan_best', 'plan_oracle', 'plan_paper', 'simulated_experience',
-           'tracked_experience']
+__all__ = ['PROTOCOLS', 'RECORD_BEFORE', 'SELECT_SEED', 'STATE_SEARCHES', 'BestSettings', 'belief_experience',
+           'cached_oracle', 'check_noise', 'oracle_experience', 'oracle_settings', 'plan', 'plan_best', 'plan_oracle',
+           'plan_paper', 'simulated_experience', 'tracked_experience']
 
 PROTOCOLS = ('paper', 'best')
 #: how ``best`` chooses the state kind: on the screen (k = 4), or after each state's k x gamma grid
@@ -183,12 +183,102 @@ class BestSettings:
         raise ValueError(f'no grid {axis!r}')
 
     def record(self) -> dict[str, Any]:
-        """The selection's settings as JSON (kept in a planned model's record)."""
+        """The selection's settings as JSON (kept in a planned model's record; :meth:`from_record` reads it)."""
         return {'neighbours': list(self.neighbours), 'gammas': list(self.gammas), 'explores': list(self.explores),
                 'grow': self.grow, 'max_neighbours': self.max_neighbours, 'max_gamma': self.max_gamma,
                 'max_explore': self.max_explore, 'state_search': self.state_search, 'revisits': list(self.revisits),
                 'revisit_radii': list(self.revisit_radii), 'max_revisit_radius': self.max_revisit_radius,
-                'noise': self.noise}
+                'noise': self.noise, 'rewards': list(self.rewards)}
+
+    @classmethod
+    def from_record(cls, policy: Mapping[str, Any], selection: Mapping[str, Any] | None = None) -> BestSettings:
+        """The settings a ``best`` policy was selected with, read from its record (a model's ``meta['policy']``;
+        a cell keeps its ``selection`` apart): the budget, the selection starts and screen, the grids with their
+        growth and caps. A setting the record predates is what ran before it existed (:data:`RECORD_BEFORE`); one
+        it never holds (the state kinds, the selection's step cap) is the default.
+
+        Raises:
+            ValueError: naming the first setting that is not one (a record from elsewhere is input).
+        """
+        sel = policy.get('selection') if selection is None else selection
+        if not isinstance(sel, Mapping) or not isinstance(sel.get('settings', {}), Mapping):
+            raise ValueError('its selection record is not a JSON object of settings')
+        got = {**RECORD_BEFORE, **sel.get('settings', {})}
+
+        def each(name: str, check: Callable[[str, object], Any]) -> tuple[Any, ...]:
+            values = got.get(name, getattr(cls, name))
+            if not isinstance(values, list | tuple) or not values:
+                raise ValueError(f'selection {name} {values!r:.40}: not a non-empty list')
+            return tuple(check(name, v) for v in values)
+
+        def count(name: str, v: object) -> int:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f'selection {name} {v!r:.40}: not a whole number >= 1')
+            return v
+
+        def share(name: str, v: object, low: float = 0.0, high: float = 1.0) -> float:
+            if isinstance(v, bool) or not isinstance(v, int | float) or not low <= v <= high:
+                raise ValueError(f'selection {name} {v!r:.40}: not a number in [{low:g}, {high:g}]')
+            return float(v)
+
+        def gamma(name: str, v: object) -> float:
+            if share(name, v) in (0.0, 1.0):
+                raise ValueError(f'selection {name} {v!r}: not a discount in (0, 1)')
+            return float(v)  # type: ignore[arg-type]
+
+        def one_of(options: Sequence[str]) -> Callable[[str, object], str]:
+            def check(name: str, v: object) -> str:
+                if v not in options:
+                    raise ValueError(f'selection {name} {v!r:.40}: expected one of {", ".join(options)}')
+                return str(v)
+            return check
+
+        def radius(name: str, v: object) -> float:
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+                raise ValueError(f'selection {name} {v!r:.40}: not a finite number >= 0')
+            return float(v)
+
+        if not isinstance(got.get('grow', True), bool):
+            raise ValueError(f'selection grow {got["grow"]!r:.40}: not true or false')
+        screen = share('screen', sel.get('screen', cls.screen))
+        if screen == 0.0:
+            raise ValueError('selection screen 0: not a share in (0, 1]')
+        cfg = cls(traces=count('plan_traces', policy.get('plan_traces')),
+                  steps=count('plan_steps', policy.get('plan_steps')),
+                  select_episodes=count('episodes', sel.get('episodes')), screen=screen,
+                  state_search=one_of(STATE_SEARCHES)('state_search', got['state_search']),
+                  rewards=each('rewards', one_of(REWARD_SCHEMES)), neighbours=each('neighbours', count),
+                  gammas=each('gammas', gamma), explores=each('explores', share),
+                  revisits=each('revisits', one_of(REVISITS)), revisit_radii=each('revisit_radii', radius),
+                  grow=got.get('grow', True),
+                  max_neighbours=count('max_neighbours', got.get('max_neighbours', cls.max_neighbours)),
+                  max_gamma=gamma('max_gamma', got.get('max_gamma', cls.max_gamma)),
+                  max_explore=share('max_explore', got.get('max_explore', cls.max_explore)),
+                  max_revisit_radius=radius('max_revisit_radius', got['max_revisit_radius']))
+        try:
+            return replace(cfg, noise=check_noise(got['noise']))
+        except ValueError as exc:
+            raise ValueError(f'selection {exc}') from None
+
+
+#: what a ``best`` selection record made before a setting was recorded ran with: no ``state_search``, on the
+#: screen; no ``revisits``, without memory; no radii, the exact rule alone; no noise, the world's default; no
+#: ``rewards``, every scheme (:meth:`BestSettings.from_record`, ``scripts/reproduce_paper.py``'s kept cells)
+RECORD_BEFORE: dict[str, Any] = {'state_search': 'screen', 'revisits': ['same'], 'revisit_radii': [0.0],
+                                 'max_revisit_radius': BestSettings.max_revisit_radius, 'noise': None,
+                                 'rewards': list(REWARD_SCHEMES)}
+
+
+def oracle_settings(policy: Mapping[str, Any], selection: Mapping[str, Any] | None = None) -> BestSettings:
+    """The settings the ``best`` oracle beside a ``best`` policy is planned with: the policy's own
+    (:meth:`BestSettings.from_record`) as far as the oracle's plan reads them -- not the state kinds, their search or
+    the sensor noise, which the true pose has no use for (so policies that differ only there share one oracle).
+
+    Raises:
+        ValueError: for a record that is not one.
+    """
+    return replace(BestSettings.from_record(policy, selection), states=STATE_KINDS,
+                   state_search=BestSettings.state_search, noise=None)
 
 
 def plan_paper(model: Any, traces: Traces | TraceSource, *, seed: int, plan_traces: int = 5000, plan_steps: int = 3,

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -75,11 +76,11 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     if mine != theirs:
         raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε, k, revisit, radius '
                          f'{mine} against {theirs})')
-    grid = cell['selection'][name]['settings']
-    cfg = BestSettings(explores=tuple(grid['explores']), grow=grid['grow'], max_explore=grid['max_explore'],
-                       revisits=tuple(revisits),
-                       revisit_radii=tuple(grid.get('revisit_radii', [0.0]) if radii is None else radii),
-                       max_revisit_radius=grid.get('max_revisit_radius', BestSettings.max_revisit_radius))
+    try:  # the cell's own selection (its ε grid, growth and caps), with this study's revisit rules and radii
+        own = BestSettings.from_record(cell['policies'][name], cell['selection'][name])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SystemExit(f'explore_selection: the {cell["task"]} cell of seed {seed}, {name}: {exc}') from None
+    cfg = replace(own, revisits=tuple(revisits), revisit_radii=own.revisit_radii if radii is None else tuple(radii))
     place = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'])
 
     def acting(c: dict):  # noqa: ANN202

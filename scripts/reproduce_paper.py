@@ -40,7 +40,7 @@ from paired_cells import interval  # noqa: E402  (this folder: the bootstrap bot
 from ppsr_ros.evaluation import run_evaluation, simulate_traces  # noqa: E402
 from ppsr_ros.model import PsrModel, load_model  # noqa: E402
 from ppsr_ros.planning import REVISITS, revisit_label  # noqa: E402
-from ppsr_ros.protocols import STATE_SEARCHES, BestSettings  # noqa: E402
+from ppsr_ros.protocols import RECORD_BEFORE, STATE_SEARCHES, BestSettings  # noqa: E402
 from ppsr_ros.states import STATE_KINDS, StateTracker  # noqa: E402
 from ppsr_ros.traces import load_episodes, make_traces  # noqa: E402
 from ppsr_ros.training import history_components_for, plan_model, subsample, train_model  # noqa: E402
@@ -105,19 +105,13 @@ def _plan_record(policy: dict, selection: dict | None) -> dict | None:
     if settings is None:
         return None
     return {'plan_traces': policy.get('plan_traces'), 'select_episodes': sel.get('episodes'),
-            'screen': sel.get('screen'), 'settings': _searched({**_BEFORE, **settings})}
+            'screen': sel.get('screen'), 'settings': _searched({**RECORD_BEFORE, **settings})}
 
 
 def _plan_wanted(best: BestSettings) -> dict:
     """:func:`_plan_record` of a plan this run would make."""
     return {'plan_traces': best.traces, 'select_episodes': best.select_episodes, 'screen': best.screen,
             'settings': _searched(best.record())}
-
-
-#: what a selection record made before a setting existed ran with: no state_search, on the screen; no revisits,
-#: without memory; no radii, the exact rule alone; no noise, the world's default
-_BEFORE = {'state_search': 'screen', 'revisits': ['same'], 'revisit_radii': [0.0],
-           'max_revisit_radius': BestSettings.max_revisit_radius, 'noise': None}
 
 
 def _searched(record: dict) -> dict:

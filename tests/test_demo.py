@@ -41,6 +41,12 @@ def test_tiny_demo_writes_the_report(tmp_path: Path) -> None:
     assert [a['method'] for a in result['agents']] == ['optimal', 'random', 'oracle', 'oracle', 'spectral',
                                                        'spectral', 'ppsr', 'ppsr']
     assert all(a['ratio_to_optimal'] >= 1.0 for a in result['agents'])
+    # the best oracle is selected as the preset's best models were: on its 30 selection starts
+    from ppsr_ros.demo import PRESETS
+
+    oracle = next(a for a in result['agents'] if a['name'] == 'oracle (true pose, best)')
+    assert oracle['select_episodes'] == PRESETS['tiny']['select_episodes'] == 30
+    assert "settings chosen on 30 selection starts, as the `best` oracle's" in report
     for png in ('steps_room_paper.png', 'embedding_spectral_best.png', 'embedding_ppsr_best.png'):
         assert (out / png).stat().st_size > 5000, png
         assert f']({png})' in report

@@ -29,7 +29,9 @@ def _cell(steps: np.ndarray, explore: float, neighbours: int, revisit: str, radi
                         'mean_steps': float(steps.mean()),
                         'success_rate': 0.5,
                         'ratio_to_optimal': float(steps[:10].mean() / 20)}],
-            'selection': {'ppsr_best_seed0': {'settings': {'explores': [0.0, 0.3], 'grow': False,
+            'policies': {'ppsr_best_seed0': {'protocol': 'best', 'plan_traces': 3000, 'plan_steps': 4}},
+            'selection': {'ppsr_best_seed0': {'episodes': 20, 'screen': 0.2,
+                                              'settings': {'explores': [0.0, 0.3], 'grow': False,
                                                            'max_explore': 0.5, 'revisit_radii': [radius]}}}}
 
 

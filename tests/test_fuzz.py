@@ -30,6 +30,7 @@ from ppsr_ros.cli import build_parser, main
 from ppsr_ros.errors import BagError, ModelError, UsageError
 from ppsr_ros.model import load_model
 from ppsr_ros.planning import Visits
+from ppsr_ros.protocols import BestSettings
 
 sys.path.insert(0, str(REPO / 'scripts'))
 import fuzz_inputs  # noqa: E402
@@ -306,6 +307,41 @@ def test_an_edited_model_is_refused_or_usable(tmp_path: Path, model: Path, field
     for _ in range(2):
         actions, values = policy.act(tracker.states(), episodes=np.arange(4), step=3, visits=visits)
         assert set(actions.tolist()) <= set(edited.meta['policy']['allowed']) and np.isfinite(values).all()
+
+
+_SELECTION_FIELDS = ['plan_traces', 'plan_steps', ('selection', 'episodes'), ('selection', 'screen'),
+                     ('selection', 'settings'), *(('selection', 'settings', k) for k in BestSettings().record())]
+
+
+@settings(max_examples=300, deadline=None)
+@given(field=st.sampled_from(_SELECTION_FIELDS), value=_VALUES | st.lists(_VALUES, max_size=3))
+@example(field=('selection', 'settings', 'gammas'), value=[0.5, 1])
+@example(field=('selection', 'settings', 'revisits'), value=[])
+def test_a_selection_record_is_refused_or_read_as_valid_settings(field: tuple | str, value: object) -> None:
+    """The ``best`` selection record an oracle is planned from (:meth:`BestSettings.from_record`), one field set
+    to any value: a one-line ValueError naming it, or settings every value of which the protocol can run, which
+    read back the same from their own record."""
+    policy = {'plan_traces': 3000, 'plan_steps': 4,
+              'selection': {'episodes': 20, 'screen': 0.2, 'settings': BestSettings().record()}}
+    keys = field if isinstance(field, tuple) else (field,)
+    target = policy
+    for k in keys[:-1]:
+        target = target[k]
+    target[keys[-1]] = value
+    try:
+        got = BestSettings.from_record(policy)
+    except ValueError as exc:
+        assert '\n' not in str(exc) and ('selection' in str(exc) or keys[-1] in str(exc)), str(exc)
+        return
+    assert min(got.traces, got.steps, got.select_episodes, got.max_neighbours, *got.neighbours) >= 1
+    assert 0 < got.screen <= 1 and all(0 < g < 1 for g in (*got.gammas, got.max_gamma))
+    assert all(0 <= e <= 1 for e in (*got.explores, got.max_explore)) and isinstance(got.grow, bool)
+    assert set(got.revisits) <= {'same', 'next'} and set(got.rewards) <= {'paper', 'scaled'}
+    assert all(math.isfinite(r) and r >= 0 for r in (*got.revisit_radii, got.max_revisit_radius))
+    assert got.rewards and got.revisits and got.revisit_radii and got.explores
+    again = {'plan_traces': got.traces, 'plan_steps': got.steps,
+             'selection': {'episodes': got.select_episodes, 'screen': got.screen, 'settings': got.record()}}
+    assert BestSettings.from_record(json.loads(json.dumps(again))) == got
 
 
 def test_a_damaged_zip_member_is_refused(tmp_path: Path, model: Path) -> None:

@@ -341,6 +341,101 @@ def test_evaluate_command_writes_the_json_report(small_room_model: Path, tmp_pat
         assert 0 <= a['success_rate'] <= 1 and 0 <= a['mean_steps'] <= 30 and 'ratio_to_optimal' in a
     assert (tmp_path / 'fig' / 'steps_room_paper.png').stat().st_size > 1000
     assert load_model(small_room_model).policy().converged
+    # the oracle is selected as the model was (conftest.SMALL_BEST): on its 20 starts, over its one-value grids
+    oracle = result['agents'][2]
+    assert (oracle['name'], oracle['select_episodes'], oracle['rewards']) == ('oracle (true pose, best)', 20, 'scaled')
+    assert (oracle['neighbours'], oracle['gamma'], oracle['explore']) == (4, 0.9, 0.0)
+
+
+def test_the_selection_settings_round_trip_through_a_models_record(small_room_model: Path) -> None:
+    """What ``best`` selected a model with is read back from its record (all but the state kinds, which it
+    does not hold); a record made before a setting existed reads as what ran then."""
+    from conftest import SMALL_BEST
+
+    from ppsr_ros.protocols import RECORD_BEFORE, BestSettings, oracle_settings
+
+    policy = load_model(small_room_model).meta['policy']
+    wanted = BestSettings(**{**SMALL_BEST, 'states': BestSettings.states})
+    assert BestSettings.from_record(policy) == wanted
+    # the oracle's: without what its plan does not read (so models that differ only there share it)
+    noisy = {**policy, 'selection': {**policy['selection'],
+                                     'settings': {**policy['selection']['settings'], 'noise': 0.3,
+                                                  'state_search': 'screen'}}}
+    assert BestSettings.from_record(noisy).noise == 0.3
+    assert oracle_settings(noisy) == oracle_settings(policy) == dataclasses.replace(wanted, noise=None)
+    old = {'plan_traces': 60000, 'plan_steps': 5,
+           'selection': {'episodes': 500, 'screen': 0.2, 'settings': {'neighbours': [4, 10], 'gammas': [0.9, 0.95]}}}
+    legacy = BestSettings.from_record(old)
+    assert (legacy.revisits, legacy.revisit_radii, legacy.state_search, legacy.noise) == (
+        tuple(RECORD_BEFORE['revisits']), tuple(RECORD_BEFORE['revisit_radii']), 'screen', None) == (
+        ('same',), (0.0,), 'screen', None)
+    assert legacy.rewards == ('paper', 'scaled') and legacy.explores == BestSettings.explores
+
+
+def test_the_reported_rounds_oracles_are_the_defaults_oracles() -> None:
+    """Every ``best`` model of the committed round was selected with the protocol's defaults, so the oracle
+    beside it (planned as its record says) is the one the defaults plan: the round's oracle rows stand."""
+    from ppsr_ros.protocols import BestSettings, oracle_settings
+
+    cells = sorted((Path(__file__).resolve().parent.parent / 'results' / 'evaluation').glob('*_seed[0-9].json'))
+    assert len(cells) == 9
+    for path in cells:
+        cell = json.loads(path.read_text())
+        best = [n for n, p in cell['policies'].items() if p.get('protocol') == 'best']
+        assert len(best) == 2, path.name
+        for name in best:
+            assert oracle_settings(cell['policies'][name], cell['selection'][name]) == BestSettings(), (path, name)
+
+
+@pytest.mark.parametrize(('where', 'value', 'message'), [
+    ('episodes', 0, 'selection episodes 0: not a whole number >= 1'),
+    ('episodes', True, 'selection episodes True: not a whole number >= 1'),
+    ('screen', 0, 'selection screen 0: not a share in (0, 1]'),
+    ('neighbours', [], 'selection neighbours []: not a non-empty list'),
+    ('neighbours', [4, 2.5], 'selection neighbours 2.5: not a whole number >= 1'),
+    ('gammas', [1.0], 'selection gammas 1.0: not a discount in (0, 1)'),
+    ('explores', ['0.1'], "selection explores '0.1': not a number in [0, 1]"),
+    ('revisits', ['back'], "selection revisits 'back': expected one of same, next"),
+    ('revisit_radii', [float('inf')], 'selection revisit_radii inf: not a finite number >= 0'),
+    ('rewards', ['gold'], "selection rewards 'gold': expected one of paper, scaled"),
+    ('grow', 'yes', "selection grow 'yes': not true or false"),
+    ('noise', -1.0, 'selection sensor noise -1.0 is not a finite number >= 0'),
+    ('settings', [1], 'its selection record is not a JSON object of settings'),
+])
+def test_a_damaged_selection_record_is_refused_in_one_line(small_room_model: Path, where: str, value: object,
+                                                            message: str) -> None:
+    """A model's record comes from elsewhere: one that is not a selection is refused before an oracle is planned
+    from it, naming the model and the setting."""
+    import copy
+
+    from ppsr_ros.errors import PpsrError
+    from ppsr_ros.evaluation import run_evaluation
+
+    model = copy.deepcopy(load_model(small_room_model))
+    selection = model.meta['policy']['selection']
+    if where in ('episodes', 'screen', 'settings'):
+        selection[where] = value
+    else:
+        selection['settings'][where] = value
+    with pytest.raises(PpsrError) as caught:
+        run_evaluation([('damaged', model)], episodes=5, seed=0, max_steps=5, optimum_starts=5)
+    assert str(caught.value) == f'damaged: {message}'
+
+
+def test_models_selected_otherwise_each_get_their_own_oracle(small_room_model: Path) -> None:
+    """Two ``best`` models selected on different start counts each stand beside an oracle selected as they were,
+    named by its models; a model selected as another shares its oracle."""
+    import copy
+
+    from ppsr_ros.evaluation import run_evaluation
+
+    model = load_model(small_room_model)
+    fewer = copy.deepcopy(model)
+    fewer.meta['policy']['selection']['episodes'] = 10
+    result = run_evaluation([('a', model), ('b', fewer), ('c', copy.deepcopy(model))], episodes=30, seed=0,
+                            max_steps=25, optimum_starts=10)
+    oracles = {a['name']: a['select_episodes'] for a in result['agents'] if a['method'] == 'oracle'}
+    assert oracles == {'oracle (true pose, best, as a, c)': 20, 'oracle (true pose, best, as b)': 10}
 
 
 def test_a_selection_grid_grows_past_its_edge_until_the_best_is_inside() -> None:
