@@ -25,6 +25,7 @@ import argparse
 import copy
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -60,13 +61,12 @@ def plan(args: argparse.Namespace) -> int:
     seed = _seed(cell)
     learned = load_model(args.learned)
     name = f'{args.model}_seed{seed}'
-    made = cell['policies'][name]  # the cell's budget: its belief points and selection starts
-    # the cell's budget, and its revisit rules and radii (a cell from before the rule: 'same'; before the radius: 0)
-    searched = cell['selection'][name].get('settings', {})
-    cfg = BestSettings(states=(args.state,), traces=int(made['plan_traces']), steps=int(made['plan_steps']),
-                       select_episodes=int(cell['selection'][name]['episodes']),
-                       revisits=tuple(searched.get('revisits', ['same'])),
-                       revisit_radii=tuple(searched.get('revisit_radii', [0.0])))
+    # the cell's budget, selection starts, grids and revisit rules and radii (a cell from before the rule:
+    # 'same'; before the radius: 0; protocols.RECORD_BEFORE), for this one state
+    try:
+        cfg = replace(BestSettings.from_record(cell['policies'][name], cell['selection'][name]), states=(args.state,))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SystemExit(f'state_search: {args.cell}, {name}: {exc}') from None
     experience, policy, info = plan_best(learned, seed=seed, settings=cfg, report=lambda line: print(line, flush=True))
     model = copy.deepcopy(learned)
     model.attach_policy(experience, policy, **info)
