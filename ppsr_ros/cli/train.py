@@ -84,7 +84,8 @@ def add_arguments(train: argparse.ArgumentParser, worlds: list[str], layouts: li
                             "default: the world's, room 0, pen 0.02, even for bags recorded at a noise: a plan for "
                             "the noise measured worse on such a camera too, README Results)")
     train.add_argument('--select-episodes', type=COUNT, default=500,
-                       help='best: selection starts each candidate is run on (default 500)')
+                       help='best: selection starts each candidate is run on (default 500; ppsr evaluate selects '
+                            'the best oracle beside the model on as many)')
     train.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
                        help='train on a Dask cluster, one bag per partition: a scheduler address (tcp://HOST:8786) '
                             'or local:N for N worker processes on this machine (default: in this process)')
