@@ -195,12 +195,12 @@ class BestSettings:
         """The settings a ``best`` policy was selected with, read from its record (a model's ``meta['policy']``;
         a cell keeps its ``selection`` apart): the budget, the selection starts and screen, the grids with their
         growth and caps. A setting the record predates is what ran before it existed (:data:`RECORD_BEFORE`); one
-        it never holds (the state kinds, the selection's step cap) is the default.
+        it never holds (the state kinds, the selection's step cap), or a record without a selection, the default's.
 
         Raises:
             ValueError: naming the first setting that is not one (a record from elsewhere is input).
         """
-        sel = policy.get('selection') if selection is None else selection
+        sel = policy.get('selection', {}) if selection is None else selection
         if not isinstance(sel, Mapping) or not isinstance(sel.get('settings', {}), Mapping):
             raise ValueError('its selection record is not a JSON object of settings')
         got = {**RECORD_BEFORE, **sel.get('settings', {})}
@@ -245,7 +245,7 @@ class BestSettings:
             raise ValueError('selection screen 0: not a share in (0, 1]')
         cfg = cls(traces=count('plan_traces', policy.get('plan_traces')),
                   steps=count('plan_steps', policy.get('plan_steps')),
-                  select_episodes=count('episodes', sel.get('episodes')), screen=screen,
+                  select_episodes=count('episodes', sel.get('episodes', cls.select_episodes)), screen=screen,
                   state_search=one_of(STATE_SEARCHES)('state_search', got['state_search']),
                   rewards=each('rewards', one_of(REWARD_SCHEMES)), neighbours=each('neighbours', count),
                   gammas=each('gammas', gamma), explores=each('explores', share),

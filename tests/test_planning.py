@@ -370,6 +370,8 @@ def test_the_selection_settings_round_trip_through_a_models_record(small_room_mo
         tuple(RECORD_BEFORE['revisits']), tuple(RECORD_BEFORE['revisit_radii']), 'screen', None) == (
         ('same',), (0.0,), 'screen', None)
     assert legacy.rewards == ('paper', 'scaled') and legacy.explores == BestSettings.explores
+    bare = BestSettings.from_record({'plan_traces': 60000, 'plan_steps': 5})  # no selection kept: the defaults'
+    assert (bare.select_episodes, bare.screen, bare.neighbours, bare.revisits) == (500, 0.2, (4, 10), ('same',))
 
 
 def test_the_reported_rounds_oracles_are_the_defaults_oracles() -> None:
