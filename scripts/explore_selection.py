@@ -3,6 +3,7 @@
     python scripts/explore_selection.py CELLS MODELS [--tasks paper swapped] [--seeds 0 1 2]
         [--methods ppsr spectral] [--select-episodes 2000] [--revisits same [next]] [--revisit-radii R ...]
         [--out FILE.json] [--cells-out DIR]
+    python scripts/explore_selection.py CELLS MODELS --pool RECORDS.json [RECORDS.json ...] [--out FILE.json]
 
 The `best` protocol chooses its exploration probability ε last, on the same 500 selection starts
 (seed 1000 + training seed) as the rest, and ε needs no new plan (it only changes how the policy
@@ -22,13 +23,20 @@ action not yet taken there), and ``next`` with the revisit radii of the cell's o
 where it predates them, as the cells of ``results/evaluation/screen_no_memory/`` do; ``--revisit-radii``
 to give others): the protocol's own last stage (:func:`ppsr_ros.protocols.last_stage`), which with
 ``--select-episodes 500`` is the cell's own selection again (``results/evaluation/revisit/``).
+
+``--pool`` selects nothing: it takes the records that runs made one model at a time wrote (``--out``), runs
+each changed choice again on its cell's reported starts (refused unless it gives the record's figures) and
+pools the paired differences over the seeds of each task and method, as one run over those seeds would.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import itertools
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -61,21 +69,8 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     cell's reported starts. ``radii``: the revisit radii crossed with ``next`` (None: the cell's own; 0 alone
     where its selection predates them)."""
     name = f'{method}_best_seed{seed}'
-    rows = {a.get('model'): a for a in cell['agents']}
-    if name not in rows or 'steps' not in rows[name]:
-        raise SystemExit(f'explore_selection: the {cell["task"]} cell of seed {seed} has no agent {name} '
-                         'with its steps')
-    row, optimum = rows[name], next(a for a in cell['agents'] if a['method'] == 'optimal')
-    try:
-        model = load_model(model_path)
-    except (OSError, ValueError, ModelError) as exc:
-        raise SystemExit(f'explore_selection: {exc}') from None
+    model, row, optimum = _cells_model(cell, model_path, name, seed)
     policy = model.policy()
-    mine = (policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
-    theirs = (row['explore'], row['neighbours'], *_revisit(row))
-    if mine != theirs:
-        raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε, k, revisit, radius '
-                         f'{mine} against {theirs})')
     try:  # the cell's own selection (its ε grid, growth and caps), with this study's revisit rules and radii
         own = BestSettings.from_record(cell['policies'][name], cell['selection'][name])
     except (KeyError, TypeError, ValueError) as exc:
@@ -106,7 +101,7 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
         out.update(revisit_radius_before=before_radius, revisit_radius_after=chosen['revisit_radius'])
     before = np.asarray(row['steps'])
     opt = np.asarray(optimum['steps'], float)
-    reported = dict(episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell), **place)
+    reported = _reported(cell)
     if check_own:  # the paired difference is against the cell's steps: the model must give them
         own, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), **reported)
         if not np.array_equal(own.steps, before):
@@ -116,6 +111,54 @@ def reselect(cell: dict, model_path: Path, method: str, seed: int, select_episod
     return _after(out, row, opt, changed, chosen['explore'], chosen['revisit'],
                   lambda: evaluate_agent('belief', policy=acting(chosen), tracker=model.make_tracker(), **reported)[0],
                   radius=chosen['revisit_radius'])
+
+
+def _cells_model(cell: dict, model_path: Path, name: str, seed: int) -> tuple[object, dict, dict]:
+    """The model ``name`` of the cell (loaded from ``model_path``, refused unless it acts as the cell's row says),
+    its row and the optimum's row."""
+    rows = {a.get('model'): a for a in cell['agents']}
+    if name not in rows or 'steps' not in rows[name]:
+        raise SystemExit(f'explore_selection: the {cell["task"]} cell of seed {seed} has no agent {name} '
+                         'with its steps')
+    row, optimum = rows[name], next(a for a in cell['agents'] if a['method'] == 'optimal')
+    try:
+        model = load_model(model_path)
+    except (OSError, ValueError, ModelError) as exc:
+        raise SystemExit(f'explore_selection: {exc}') from None
+    policy = model.policy()
+    mine = (policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
+    theirs = (row['explore'], row['neighbours'], *_revisit(row))
+    if mine != theirs:
+        raise SystemExit(f'explore_selection: {model_path} is not the cell\'s {name} (ε, k, revisit, radius '
+                         f'{mine} against {theirs})')
+    return model, row, optimum
+
+
+def _reported(cell: dict) -> dict:
+    """How ``evaluate_agent`` runs the cell's reported starts."""
+    return dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'], episodes=cell['episodes'],
+                seed=cell['seed'], starts=_starts(cell))
+
+
+def replay(cell: dict, model_path: Path, record: dict) -> dict:
+    """An earlier run's record of one model (what ``--out`` wrote), its choice run again on the cell's reported
+    starts where it changed the cell's: the record with its per-start differences again (for ``--pool``)."""
+    name, seed = record['model'], int(record['seed'])
+    model, row, optimum = _cells_model(cell, model_path, name, seed)
+    if (record['explore_before'], record.get('revisit_before', _revisit(row)[0]),
+            record.get('revisit_radius_before', _revisit(row)[1])) != (row['explore'], *_revisit(row)):
+        raise SystemExit(f'explore_selection: the record of {name} (seed {seed}) was not made from this cell')
+    explore = record['explore_after']
+    revisit = record.get('revisit_after', _revisit(row)[0])
+    radius = record.get('revisit_radius_after', _revisit(row)[1])
+    changed = (explore, revisit, radius) != (row['explore'], *_revisit(row))
+    kept = {k: v for k, v in record.items() if k not in ('reported_after', 'paired_after_minus_before')}
+    out = _after(kept, row, np.asarray(optimum['steps'], float), changed, explore, revisit,
+                 lambda: evaluate_agent('belief', policy=model.policy().with_explore(explore, revisit, radius),
+                                        tracker=model.make_tracker(), **_reported(cell))[0], radius=radius)
+    if out['reported_after'] != record['reported_after']:
+        raise SystemExit(f'explore_selection: {name} (seed {seed}) run again does not give its record\'s figures')
+    return out
 
 
 def _revisit(row: dict) -> tuple[str, float]:
@@ -168,8 +211,7 @@ def reselect_oracle(cell: dict, seed: int, settings: BestSettings | None = None)
     if mine != (row['rewards'], row['neighbours'], row['gamma']):
         raise SystemExit(f'explore_selection: the {cell["task"]} oracle of seed {seed} planned again chose {mine}, '
                          f'the cell {(row["rewards"], row["neighbours"], row["gamma"])}')
-    reported = dict(world=cell['world'], layout=cell['layout'], max_steps=cell['max_steps'],
-                    episodes=cell['episodes'], seed=cell['seed'], starts=_starts(cell))
+    reported = _reported(cell)
     before = np.asarray(row['steps'])
     revisit, radius = _revisit(row)
     own, _ = evaluate_agent('oracle', policy=policy.with_explore(row['explore'], revisit, radius), **reported)
@@ -230,41 +272,64 @@ def main() -> int:
     parser.add_argument('--cells-out', type=Path, default=None,
                         help='also write each cell with the reselected rows to this folder (after checking that each '
                              'model gives its cell\'s steps), for paired_cells.py and reproduce_paper.py --summarise')
+    parser.add_argument('--pool', type=Path, nargs='+', default=None, metavar='RECORDS.json',
+                        help='select nothing: take the records earlier runs wrote (--out), run each changed choice '
+                             'again on its cell\'s reported starts (checked to give the record\'s figures) and pool '
+                             'them over the seeds of each task and method')
     args = parser.parse_args()
     if args.select_episodes < 1:
         parser.error('--select-episodes must be at least 1')
     records, table = [], []
     by_cell: dict[tuple[str, int], list[dict]] = {}
     methods = [*args.methods, *(['oracle'] if args.oracles else [])]
-    for task in args.tasks:
-        for method in methods:
-            diffs = []
-            for seed in args.seeds:
-                cell = _cell(args.cells, task, seed)
-                if method == 'oracle':
-                    rec = reselect_oracle(cell, seed)
-                else:
-                    rec = reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed,
-                                   args.select_episodes, tuple(dict.fromkeys(args.revisits)),
-                                   check_own=args.cells_out is not None,
-                                   radii=None if args.revisit_radii is None else tuple(args.revisit_radii))
-                diffs.append(rec.pop('steps_after_minus_before'))
-                by_cell.setdefault((task, seed), []).append(rec)
-                records.append(rec)
-                b, a = rec['reported_before'], rec['reported_after']
-                lo_hi = rec['paired_after_minus_before']
-                change = f'{rec["explore_before"]} → {rec["explore_after"]}'
-                if 'revisit_after' in rec:
-                    change += f', revisit {rec["revisit_before"]} → {rec["revisit_after"]}'
-                if 'revisit_radius_after' in rec:
-                    change += f', radius {rec["revisit_radius_before"]:g} → {rec["revisit_radius_after"]:g}'
-                table.append(f'| {task} | {method} | {seed} | {change} | '
-                             f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
-                             f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '
-                             f'{lo_hi[0]:+.2f} ({lo_hi[1]:+.2f} .. {lo_hi[2]:+.2f}) |')
-                print(json.dumps({k: v for k, v in records[-1].items() if k != 'row_after'}), flush=True)
-            m, lo, hi = interval(diffs)
-            table.append(f'| {task} | {method} | all | | | | {m:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
+
+    def fresh(task: str, method: str, seed: int) -> dict:
+        cell = _cell(args.cells, task, seed)
+        if method == 'oracle':
+            return reselect_oracle(cell, seed)
+        return reselect(cell, args.models / f'{task}_{method}_best_seed{seed}.npz', method, seed, args.select_episodes,
+                        tuple(dict.fromkeys(args.revisits)), check_own=args.cells_out is not None,
+                        radii=None if args.revisit_radii is None else tuple(args.revisit_radii))
+
+    def again(kept: dict) -> dict:
+        method, seed = kept['model'].split('_best_seed')[0], int(kept['seed'])
+        return replay(_cell(args.cells, kept['task'], seed),
+                      args.models / f'{kept["task"]}_{method}_best_seed{seed}.npz', kept)
+
+    # each (task, method)'s runs, one per seed: selected again, or (--pool) an earlier record replayed
+    groups: dict[tuple[str, str], list[Callable[[], dict]]] = {}
+    if args.pool is not None:
+        for path in args.pool:
+            for kept in json.loads(path.read_text()):
+                if kept.get('oracle'):
+                    raise SystemExit(f'explore_selection: {path}: --pool takes models\' records, not an oracle\'s')
+                key = (kept['task'], kept['model'].split('_best_seed')[0])
+                groups.setdefault(key, []).append(functools.partial(again, kept))
+    else:
+        for task, method, seed in itertools.product(args.tasks, methods, args.seeds):
+            groups.setdefault((task, method), []).append(functools.partial(fresh, task, method, seed))
+    for (task, method), runs in groups.items():
+        diffs = []
+        for run in runs:
+            rec = run()
+            seed = int(rec['seed'])
+            diffs.append(rec.pop('steps_after_minus_before'))
+            by_cell.setdefault((task, seed), []).append(rec)
+            records.append(rec)
+            b, a = rec['reported_before'], rec['reported_after']
+            lo_hi = rec['paired_after_minus_before']
+            change = f'{rec["explore_before"]} → {rec["explore_after"]}'
+            if 'revisit_after' in rec:
+                change += f', revisit {rec["revisit_before"]} → {rec["revisit_after"]}'
+            if 'revisit_radius_after' in rec:
+                change += f', radius {rec["revisit_radius_before"]:g} → {rec["revisit_radius_after"]:g}'
+            table.append(f'| {task} | {method} | {seed} | {change} | '
+                         f'{b["mean_steps"]:.2f} / {b["success_rate"]:.1%} / {b["ratio_to_optimal"]:.2f} | '
+                         f'{a["mean_steps"]:.2f} / {a["success_rate"]:.1%} / {a["ratio_to_optimal"]:.2f} | '
+                         f'{lo_hi[0]:+.2f} ({lo_hi[1]:+.2f} .. {lo_hi[2]:+.2f}) |')
+            print(json.dumps({k: v for k, v in records[-1].items() if k != 'row_after'}), flush=True)
+        m, lo, hi = interval(diffs)
+        table.append(f'| {task} | {method} | all | | | | {m:+.2f} ({lo:+.2f} .. {hi:+.2f}) |')
     print('| task | method | seed | ε (the cell\'s → this selection\'s) | before: steps / success / x opt | after | '
           'after − before (95 %) |\n| --- | --- | --- | --- | --- | --- | --- |')
     print('\n'.join(table))

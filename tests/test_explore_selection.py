@@ -146,3 +146,51 @@ def test_the_oracle_is_replayed_with_the_cells_own_revisit_rule(memory: bool) ->
     row['steps'] = (stats.steps + 1).tolist()
     with pytest.raises(SystemExit, match="does not give the cell's steps"):
         explore_selection.reselect_oracle(cell, 0, settings)
+
+
+def test_records_of_separate_runs_pool_as_one_run(small_room_model: Path, tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """``--pool``: the records runs wrote one model at a time, replayed on their cells' reported starts, give the
+    records' own figures and the pooled interval one run makes; a record its model does not reproduce is refused."""
+    import json
+    import shutil
+
+    model = load_model(small_room_model)
+    policy = model.policy()
+    cells, models = tmp_path / 'cells', tmp_path / 'models'
+    cells.mkdir()
+    models.mkdir()
+    for seed in (0, 1):  # two seeds' cells of the same model (each its own reported starts)
+        stats, _ = evaluate_agent('belief', policy=policy, tracker=model.make_tracker(), episodes=30, seed=100 + seed,
+                                  **PLACE)
+        cell = _cell(stats.steps, policy.explore, policy.neighbours, policy.revisit, policy.revisit_radius)
+        cell['seed'] = 100 + seed
+        cell['agents'][1]['model'] = f'ppsr_best_seed{seed}'
+        cell['policies'] = {f'ppsr_best_seed{seed}': cell['policies'].pop('ppsr_best_seed0')}
+        cell['selection'] = {f'ppsr_best_seed{seed}': cell['selection'].pop('ppsr_best_seed0')}
+        (cells / f'paper_seed{seed}.json').write_text(json.dumps(cell))
+        shutil.copy(small_room_model, models / f'paper_ppsr_best_seed{seed}.npz')
+
+    def run(*extra: str) -> tuple[list[dict], str]:
+        out = tmp_path / f'{len(list(tmp_path.glob("*.json")))}.json'
+        monkeypatch.setattr(sys, 'argv', ['explore_selection.py', str(cells), str(models), '--tasks', 'paper',
+                                          '--methods', 'ppsr', '--revisits', 'same', 'next', '--out', str(out),
+                                          *extra])
+        capsys.readouterr()
+        assert explore_selection.main() == 0
+        pooled = [line for line in capsys.readouterr().out.splitlines() if line.startswith('| paper | ppsr | all')]
+        return json.loads(out.read_text()), pooled[0]
+
+    together, pooled = run('--seeds', '0', '1', '--select-episodes', '40')
+    apart = [tmp_path / 'seed0.json', tmp_path / 'seed1.json']
+    for seed, path in enumerate(apart):
+        path.write_text(json.dumps(run('--seeds', str(seed), '--select-episodes', '40')[0]))
+    again, pooled_again = run('--pool', *map(str, apart))
+    assert again == together and pooled_again == pooled
+    # a record whose choice its model does not reproduce on the reported starts
+    damaged = json.loads(apart[1].read_text())
+    damaged[0]['explore_after'] = 0.5
+    apart[1].write_text(json.dumps(damaged))
+    with pytest.raises(SystemExit, match="run again does not give its record's figures"):
+        run('--pool', *map(str, apart))
