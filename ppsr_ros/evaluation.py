@@ -246,11 +246,16 @@ def _oracles(models: Sequence[tuple[str, Any]]) -> list[tuple[str, int, int, Any
     for name, m in models:
         p = m.meta['policy']
         proto = p.get('protocol', 'paper')
+        traces, steps, points = p.get('plan_traces'), p.get('plan_steps'), len(m.arrays['policy_backed_up'])
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (traces, steps)) \
+                or traces * steps != points:  # the oracle's budget is the policy's: the record must say it
+            raise PpsrError(f'{name}: its policy record says {traces!r:.20} walks x {steps!r:.20} steps, not its '
+                            f'{points} belief points')
         try:
             settings = oracle_settings(p) if proto == 'best' else None
         except ValueError as exc:
             raise PpsrError(f'{name}: {exc}') from None
-        key = (proto, int(p['plan_traces']), int(p['plan_steps']), settings)
+        key = (proto, traces, steps, settings)
         same = [o for o in out if o[:4] == key]
         if same:
             same[0][4].append(name)

@@ -273,7 +273,12 @@ def _is_int(value: Any, low: int = 1, high: float = math.inf) -> bool:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # a JSON integer past float's range
+        return False
 
 
 def _validate_meta(path: Path, meta: dict[str, Any]) -> None:

@@ -377,7 +377,7 @@ def finite_nonnegative(value: object, what: str) -> float:
     """
     try:
         v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: a JSON integer past float's range
         v = float('nan')
     if isinstance(value, bool) or not np.isfinite(v) or v < 0.0:
         raise ValueError(f'{what} {value!r:.40} is not a finite number >= 0')

@@ -234,9 +234,10 @@ class BestSettings:
             return check
 
         def radius(name: str, v: object) -> float:
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
-                raise ValueError(f'selection {name} {v!r:.40}: not a finite number >= 0')
-            return float(v)
+            try:  # a string is not a number here (finite_nonnegative would read it)
+                return finite_nonnegative(v if isinstance(v, int | float) else None, 'revisit radius')
+            except ValueError:
+                raise ValueError(f'selection {name} {v!r:.40}: not a finite number >= 0') from None
 
         if not isinstance(got.get('grow', True), bool):
             raise ValueError(f'selection grow {got["grow"]!r:.40}: not true or false')

@@ -106,6 +106,7 @@ def test_a_damaged_mcap_file_is_refused_or_reads_the_same(capsys, tmp_path: Path
 
 
 _VALUES = st.one_of(st.none(), st.booleans(), st.integers(-2**40, 2**40), st.floats(allow_nan=True),
+                    st.integers(2**1023, 2**1100),  # JSON and YAML integers past float's range
                     st.text(max_size=12), st.lists(st.integers(), max_size=3), st.dictionaries(st.text(max_size=4),
                                                                                                 st.integers(),
                                                                                                 max_size=2))
@@ -278,6 +279,7 @@ _META_FIELDS = ['world', 'layout', 'obs_dim', 'n_actions', 'dim', 'k', 'method',
 @given(field=st.sampled_from(_META_FIELDS), value=_VALUES)
 @example(field=('bandwidths', 'observation'), value=1.3407807929942597e+154)  # its square overflowed
 @example(field=('bandwidths', 'history'), value=1e-200)  # its square is 0
+@example(field=('policy', 'revisit_radius'), value=2**1100)  # a JSON integer past float's range
 def test_an_edited_model_is_refused_or_usable(tmp_path: Path, model: Path, field: object, value: object) -> None:
     """One meta field set to any value (the stored id updated, so only the checks can tell): a ModelError,
     or a model whose policy acts within its allowed actions."""
@@ -317,6 +319,8 @@ _SELECTION_FIELDS = ['plan_traces', 'plan_steps', ('selection', 'episodes'), ('s
 @given(field=st.sampled_from(_SELECTION_FIELDS), value=_VALUES | st.lists(_VALUES, max_size=3))
 @example(field=('selection', 'settings', 'gammas'), value=[0.5, 1])
 @example(field=('selection', 'settings', 'revisits'), value=[])
+@example(field=('selection', 'settings', 'max_revisit_radius'), value=2**1100)  # past float's range
+@example(field=('selection', 'screen'), value=2**1100)
 def test_a_selection_record_is_refused_or_read_as_valid_settings(field: tuple | str, value: object) -> None:
     """The ``best`` selection record an oracle is planned from (:meth:`BestSettings.from_record`), one field set
     to any value: a one-line ValueError naming it, or settings every value of which the protocol can run, which

@@ -424,6 +424,24 @@ def test_a_damaged_selection_record_is_refused_in_one_line(small_room_model: Pat
     assert str(caught.value) == f'damaged: {message}'
 
 
+@pytest.mark.parametrize(('where', 'value'), [('plan_traces', [3000]), ('plan_traces', 0), ('plan_steps', 2**1100),
+                                             ('plan_traces', 3001), ('plan_steps', True)])
+def test_a_budget_record_that_is_not_the_policys_is_refused_in_one_line(small_room_model: Path, where: str,
+                                                                        value: object) -> None:
+    """The oracle is planned with the budget the policy's record names: a record that does not name the policy's
+    own points (3000 walks x 4 steps) is refused before any start is run, not planned at (a huge budget would
+    never end)."""
+    import copy
+
+    from ppsr_ros.errors import PpsrError
+    from ppsr_ros.evaluation import run_evaluation
+
+    model = copy.deepcopy(load_model(small_room_model))
+    model.meta['policy'][where] = value
+    with pytest.raises(PpsrError, match=r'^damaged: its policy record says .* steps, not its 12000 belief points$'):
+        run_evaluation([('damaged', model)], episodes=5, seed=0, max_steps=5, optimum_starts=5)
+
+
 def test_models_selected_otherwise_each_get_their_own_oracle(small_room_model: Path) -> None:
     """Two ``best`` models selected on different start counts each stand beside an oracle selected as they were,
     named by its models; a model selected as another shares its oracle."""
