@@ -237,7 +237,8 @@ def _oracles(models: Sequence[tuple[str, Any]]) -> list[tuple[str, int, int, Any
     (:func:`ppsr_ros.protocols.oracle_settings`), so that each oracle is planned as its models were.
 
     Raises:
-        PpsrError: naming a ``best`` model whose selection record is not one.
+        PpsrError: naming a model whose budget is not its policy's own points, or a ``best`` model whose selection
+            record is not one.
     """
     from ppsr_ros.errors import PpsrError
     from ppsr_ros.protocols import oracle_settings

@@ -145,13 +145,13 @@ def replay(cell: dict, model_path: Path, record: dict) -> dict:
     starts where it changed the cell's: the record with its per-start differences again (for ``--pool``)."""
     name, seed = record['model'], int(record['seed'])
     model, row, optimum = _cells_model(cell, model_path, name, seed)
-    if (record['explore_before'], record.get('revisit_before', _revisit(row)[0]),
-            record.get('revisit_radius_before', _revisit(row)[1])) != (row['explore'], *_revisit(row)):
+    rule, r = _revisit(row)  # a record names the rule and radius only where its run searched them
+    if (record['explore_before'], record.get('revisit_before', rule), record.get('revisit_radius_before', r)) \
+            != (row['explore'], rule, r):
         raise SystemExit(f'explore_selection: the record of {name} (seed {seed}) was not made from this cell')
-    explore = record['explore_after']
-    revisit = record.get('revisit_after', _revisit(row)[0])
-    radius = record.get('revisit_radius_after', _revisit(row)[1])
-    changed = (explore, revisit, radius) != (row['explore'], *_revisit(row))
+    explore, revisit = record['explore_after'], record.get('revisit_after', rule)
+    radius = record.get('revisit_radius_after', r)
+    changed = (explore, revisit, radius) != (row['explore'], rule, r)
     kept = {k: v for k, v in record.items() if k not in ('reported_after', 'paired_after_minus_before')}
     out = _after(kept, row, np.asarray(optimum['steps'], float), changed, explore, revisit,
                  lambda: evaluate_agent('belief', policy=model.policy().with_explore(explore, revisit, radius),
@@ -291,8 +291,8 @@ def main() -> int:
                         tuple(dict.fromkeys(args.revisits)), check_own=args.cells_out is not None,
                         radii=None if args.revisit_radii is None else tuple(args.revisit_radii))
 
-    def again(kept: dict) -> dict:
-        method, seed = kept['model'].split('_best_seed')[0], int(kept['seed'])
+    def again(kept: dict, method: str) -> dict:
+        seed = int(kept['seed'])
         return replay(_cell(args.cells, kept['task'], seed),
                       args.models / f'{kept["task"]}_{method}_best_seed{seed}.npz', kept)
 
@@ -303,8 +303,8 @@ def main() -> int:
             for kept in json.loads(path.read_text()):
                 if kept.get('oracle'):
                     raise SystemExit(f'explore_selection: {path}: --pool takes models\' records, not an oracle\'s')
-                key = (kept['task'], kept['model'].split('_best_seed')[0])
-                groups.setdefault(key, []).append(functools.partial(again, kept))
+                method = kept['model'].split('_best_seed')[0]
+                groups.setdefault((kept['task'], method), []).append(functools.partial(again, kept, method))
     else:
         for task, method, seed in itertools.product(args.tasks, methods, args.seeds):
             groups.setdefault((task, method), []).append(functools.partial(fresh, task, method, seed))
