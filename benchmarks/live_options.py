@@ -60,13 +60,15 @@ def _row_dots(x, ct, out, resume):  # noqa: ANN001, ANN202
 
 
 @nb.njit(parallel=True, **_JIT)
-def _searches(pts, order, left, right, first, last, lo, hi, roots, queried, q, k, out):  # noqa: ANN001, ANN202
+def _searches(pts, order, nodes, child_boxes, root_boxes, roots, queried, q, k, out):  # noqa: ANN001, ANN202
     """The package's exact search (:func:`ppsr_ros._kernels._nearest`) of each queried action, compiled for the
     arrays' dtype; ``out``: each action's k-th distance."""
     for j in nb.prange(queried.shape[0]):
+        a = queried[j]
         dist = np.empty(k, pts.dtype)
-        _kernels._nearest(pts, order, left, right, first, last, lo, hi, roots[queried[j]], q, k, np.empty(k, np.intp),
-                          dist, np.empty(_kernels._STACK, np.intp), np.empty(_kernels._STACK, pts.dtype),
+        gap = _kernels._gap(root_boxes, a, 0, q) if roots[a] >= 0 else 0.0
+        _kernels._nearest(pts, order, nodes, child_boxes, roots[a], gap, q, k, np.empty(k, np.intp), dist,
+                          np.empty(_kernels._STACK, np.intp), np.empty(_kernels._STACK, pts.dtype),
                           np.empty(_kernels.LEAF, pts.dtype))
         out[j] = dist[k - 1]
 
@@ -112,11 +114,11 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
               dtype: type) -> dict[str, list[float]]:
     """The live step's arithmetic in plain loops, in ``dtype``."""
     look, _ = policy._lookup('allowed')
-    pts, order, left, right, first, last, lo, hi, roots = look.index.arrays
+    pts, order, nodes, child_boxes, root_boxes, roots = look.index.arrays
     tracker = StateTracker.from_model(model, 'window')
     width, k_hist = tracker._width, tracker.k
     proj = tracker._proj if tracker._proj is not None else np.eye(tracker.obs_dim)
-    cast = {'pts': pts, 'lo': lo, 'hi': hi, 'old': tracker._hct[:(k_hist - 1) * width],
+    cast = {'pts': pts, 'child_boxes': child_boxes, 'root_boxes': root_boxes, 'old': tracker._hct[:(k_hist - 1) * width],
             'new': tracker._hct[(k_hist - 1) * width:], 'hc2': tracker._hc2, 'emb': tracker._emb_t, 'proj': proj,
             'images': images, 'scale': look.scale}
     a = {name: np.ascontiguousarray(v, dtype) for name, v in cast.items()}
@@ -136,7 +138,7 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
         e = np.exp(sums - a['hc2'] - norm * dtype(tracker._h_scale))
         x = a['emb'][0] + e @ a['emb'][1:]
         t2 = time.perf_counter()
-        _searches(a['pts'], order, left, right, first, last, a['lo'], a['hi'], roots, look.queried,
+        _searches(a['pts'], order, nodes, a['child_boxes'], a['root_boxes'], roots, look.queried,
                   (x / a['scale']).astype(dtype), look.k, found)
         t3 = time.perf_counter()
         h[:-1], h[-1] = h[1:].copy(), newest  # the next window's older share, after the action

@@ -21,7 +21,11 @@ its box's lower bound does not exceed the k-th distance found. (An earlier flat 
 opened in the order of their bounds, cost a pass over every leaf per query: 90 us a query at
 10^5 points an action.) Squared distances are summed
 coordinate by coordinate (the sum ``scipy.spatial.cKDTree`` forms), and equal distances go to the
-lower point index, so no result depends on the search order.
+lower point index, so no result depends on the search order. The trees are laid out for a search
+that finds them out of the caches, as a live step does (the state's centres have pushed them out):
+a leaf's points one block (its first coordinates, then its second ...), a node's record its
+children and point range, an inner node's boxes those of its two children side by side, so a visited
+node reads a few adjacent cache lines instead of a handful of scattered ones (:class:`Index`).
 
 No ``fastmath``: results must not depend on how LLVM reassociates sums.
 """
@@ -466,21 +470,25 @@ def tree(points: np.ndarray, starts: np.ndarray, size: int = LEAF) -> tuple[np.n
 
 
 @nb.njit(**_JIT)
-def _gap(box_lo, box_hi, node, q):  # noqa: ANN001, ANN202
-    """Squared distance from ``q`` to a node's box, summed like a point's distance from gaps no larger."""
+def _gap(boxes, row, at, q):  # noqa: ANN001, ANN202
+    """Squared distance from ``q`` to the box ``boxes[row, at:at + 2d]`` (its lower corner, then its upper),
+    summed like a point's distance from gaps no larger."""
+    d = q.shape[0]
     g = 0.0
-    for c in range(q.shape[0]):
+    for c in range(d):
         x = 0.0
-        if q[c] < box_lo[node, c]:
-            x = box_lo[node, c] - q[c]
-        elif q[c] > box_hi[node, c]:
-            x = q[c] - box_hi[node, c]
+        lo = boxes[row, at + c]
+        hi = boxes[row, at + d + c]
+        if q[c] < lo:
+            x = lo - q[c]
+        elif q[c] > hi:
+            x = q[c] - hi
         g += x * x
     return g
 
 
 @nb.njit(**_JIT)
-def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q, k, nn, dist, stack, gaps,
+def _nearest(points, order, nodes, child_boxes, root, root_gap, q, k, nn, dist, stack, gaps,
              buf):  # noqa: ANN001, ANN202
     """The k nearest points of the tree at ``root`` by (distance, index) into ``nn``/``dist``, exactly.
 
@@ -488,9 +496,10 @@ def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q,
     exceed the k-th distance found. The bound is summed like a distance from per-coordinate gaps no
     larger than any point's, and rounding is monotone, so no point that belongs among the k is
     skipped, and the result (the k smallest by distance, then index) does not depend on the order.
+    ``root_gap``: the bound of the root's own box (:class:`Index`).
     """
-    d = points_t.shape[0]
-    sentinel = points_t.shape[1]
+    d = q.shape[0]
+    sentinel = order.shape[0]
     for t in range(k):
         nn[t] = sentinel
         dist[t] = np.inf
@@ -498,18 +507,18 @@ def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q,
         return
     worst = np.inf
     worst_i = sentinel
-    top = 0
     stack[0] = root
-    gaps[0] = _gap(box_lo, box_hi, root, q)
+    gaps[0] = root_gap
     top = 1
     while top > 0:
         top -= 1
         node = stack[top]
         if gaps[top] > worst:
             continue
-        if left[node] >= 0:
-            a, b = left[node], right[node]
-            ga, gb = _gap(box_lo, box_hi, a, q), _gap(box_lo, box_hi, b, q)
+        a = nodes[node, 0]
+        if a >= 0:
+            b = nodes[node, 1]
+            ga, gb = _gap(child_boxes, node, 0, q), _gap(child_boxes, node, 2 * d, q)
             if ga > gb:
                 a, b, ga, gb = b, a, gb, ga
             if gb <= worst:  # the farther child below, the nearer on top
@@ -521,20 +530,22 @@ def _nearest(points_t, order, left, right, first, last, box_lo, box_hi, root, q,
                 gaps[top] = ga
                 top += 1
             continue
-        start = first[node]
-        m = last[node] - start
+        start = nodes[node, 2]
+        m = nodes[node, 3] - start
+        block = start * d  # the leaf's points: coordinate c of its i-th at block + c * m + i
         for i in range(m):
-            diff = points_t[0, start + i] - q[0]
+            diff = points[block + i] - q[0]
             buf[i] = diff * diff
         for c in range(1, d):
             qc = q[c]
+            at = block + c * m
             for i in range(m):
-                diff = points_t[c, start + i] - qc
+                diff = points[at + i] - qc
                 buf[i] += diff * diff
         for i in range(m):
             s = buf[i]
-            p = order[start + i]
-            if s < worst or (s == worst and p < worst_i):
+            if s < worst or (s == worst and order[start + i] < worst_i):
+                p = order[start + i]
                 t = k - 1
                 while t > 0 and (dist[t - 1] > s or (dist[t - 1] == s and nn[t - 1] > p)):
                     dist[t] = dist[t - 1]
@@ -560,9 +571,11 @@ def _query(belief, scale, limit):  # noqa: ANN001, ANN202
 def _action_row(index, counts, kk, a, k, q, nn, take, dist, stack, gaps, buf):  # noqa: ANN001, ANN202
     """Action ``a``'s neighbours of the stored query ``q`` and their weights (multiplicity, the farthest counted
     fractionally)."""
-    points_t, order, left, right, first, last, box_lo, box_hi, roots = index
-    n = points_t.shape[1]
-    _nearest(points_t, order, left, right, first, last, box_lo, box_hi, roots[a], q, k, nn, dist, stack, gaps, buf)
+    points, order, nodes, child_boxes, root_boxes, roots = index
+    n = order.shape[0]
+    root = roots[a]
+    _nearest(points, order, nodes, child_boxes, root, _gap(root_boxes, a, 0, q) if root >= 0 else 0.0, q, k, nn,
+             dist, stack, gaps, buf)
     before = 0.0
     for t in range(k):
         m = counts[nn[t]] if nn[t] < n else 0.0
@@ -690,7 +703,18 @@ _SPLIT_ACTIONS = 1 << 14  # belief points from which one belief's actions are se
 
 
 class Index:
-    """Merged points grouped by action, each action's a k-d tree (:func:`tree`), as the kernels read them.
+    """Merged points grouped by action, each action's a k-d tree (:func:`tree`), laid out as the search reads it.
+
+    ``arrays`` (what the kernels take): ``points``, the points leaf by leaf, each leaf one block (the
+    coordinate ``c`` of the leaf's ``i``-th point at ``first * d + c * m + i``, ``m`` its size);
+    ``order``, the point index at each position; ``nodes``, per node ``(left, right, first, last)``
+    (children, -1 at a leaf; its points are positions ``first..last-1``); ``child_boxes``, per inner
+    node its children's boxes side by side (lower corner, upper corner of the left, then of the
+    right; zeros at a leaf); ``root_boxes``, action ``a``'s root box (lower, upper); ``roots``, the
+    root of action ``a``'s tree (-1: no points). Against the earlier layout (separate per-node
+    arrays left, right, first, last and both corners; the points coordinate by coordinate over all
+    leaves): the same neighbours, the live step's look-up 50 against 55-58 us
+    (``benchmarks/filter_step.py``), a batch about 5 % faster.
 
     Args:
         points: ``(n, d)`` scaled points, each action's contiguous (``starts``, as ``np.unique`` sorts).
@@ -710,7 +734,18 @@ class Index:
             else:
                 lo[node] = np.minimum(lo[left[node]], lo[right[node]])
                 hi[node] = np.maximum(hi[left[node]], hi[right[node]])
-        self.arrays = (np.ascontiguousarray(stored.T), order, left, right, first, last, lo, hi, roots)
+        blocks = np.empty(len(stored) * d)
+        for node in np.flatnonzero(left < 0):
+            blocks[first[node] * d:last[node] * d] = stored[first[node]:last[node]].T.reshape(-1)
+        nodes = np.stack([left, right, first, last], axis=1).astype(np.intp)
+        child_boxes = np.zeros((len(left), 4 * d))
+        inner = left >= 0
+        child_boxes[inner] = np.concatenate([lo[left[inner]], hi[left[inner]], lo[right[inner]], hi[right[inner]]],
+                                            axis=1)
+        has = roots >= 0
+        root_boxes = np.zeros((len(roots), 2 * d))
+        root_boxes[has] = np.concatenate([lo[roots[has]], hi[roots[has]]], axis=1)
+        self.arrays = (blocks, order, nodes, child_boxes, root_boxes, roots)
         self.n = len(points)
 
 
