@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ppsr_ros import _kernels
 from ppsr_ros.learning import BeliefFilter
@@ -47,6 +49,37 @@ def test_nearest_points_are_exact_far_and_near(dim: int) -> None:
         for j in range(n_actions):
             assert np.array_equal(nn[i, j], _reference_neighbours(points, actions, q, j, k)), (i, j)
     assert np.allclose(take, 1.0 / k)
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_nearest_points_are_exact_for_any_points_ties_and_k(data: st.DataObject) -> None:
+    """Any dimension, action sizes (empty ones too), k above an action's points, coordinates on a coarse grid (many
+    equal distances and repeated points) or spread, at any magnitude: the tree gives the brute force's k nearest,
+    padded with the missing index."""
+    dim = data.draw(st.integers(1, 6), label='dim')
+    sizes = data.draw(st.lists(st.integers(0, 120), min_size=1, max_size=4), label='sizes')
+    if not sum(sizes):
+        sizes[0] = 1
+    n_actions, n = len(sizes), sum(sizes)
+    unit = data.draw(st.sampled_from([1e-300, 1e-3, 1.0, 1e150]), label='unit')
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label='seed'))
+    actions = np.repeat(np.arange(n_actions), sizes)
+    points = rng.integers(-3, 4, size=(n, dim)).astype(np.float64)
+    if data.draw(st.booleans(), label='spread'):
+        points += rng.normal(size=(n, dim))
+    points *= unit
+    k = data.draw(st.integers(1, 45), label='k')
+    queries = np.vstack([points[rng.integers(0, n, 6)],
+                         points[rng.integers(0, n, 6)] + rng.normal(0, 0.3, (6, dim)) * unit,
+                         rng.integers(-4, 5, size=(4, dim)) * unit / 2])
+    index, _ = _index(points, actions, n_actions)
+    nn, _ = _kernels.neighbours(index, np.ones(n), np.minimum(np.array(sizes, float), k), np.arange(n_actions), k,
+                                queries, np.ones(dim), 1e300)
+    for i, q in enumerate(queries):
+        for a in range(n_actions):
+            want = _reference_neighbours(points, actions, q, a, k)
+            assert np.array_equal(nn[i, a], np.concatenate([want, np.full(k - len(want), n)])), (i, a)
 
 
 def test_symmetric_ties_go_to_the_lower_index() -> None:
