@@ -6,7 +6,8 @@ Without ``--model`` a model is trained on the paper-layout sample bag at 2000 ba
 centres (d = 5). The input is a simulated walk (random actions, the images the robot sees), so the
 beliefs stay where the model puts them. Floor, in the same run: the bare numpy of the step -- the
 kernel responses to the 500 centres (one matrix-vector product and one ``exp``) and the weighted
-operator sum -- with no normalisation, guard or look-up.
+operator sum -- with no normalisation, guard or look-up. A last row says what the policy's look-up
+holds in memory at the model's point budget, against the belief points alone.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import bench_model, walk_images, write  # noqa: E402
 
 from ppsr_ros.model import load_model  # noqa: E402
+from ppsr_ros.planning import Policy  # noqa: E402
 
 
 def timed(fn, n: int) -> list[float]:  # noqa: ANN001
@@ -142,7 +144,31 @@ def main() -> None:
                      'command': 'python benchmarks/filter_step.py',
                      'stages_us': {k: statistics.median(v[1:]) * 1e6 for k, v in parts.items()}})
     rows.append(window_sizes(repeats, statistics.median(floor_t) * 1e6))
+    rows.append(lookup_memory(policy))
     write('filter_step', rows)
+
+
+def lookup_memory(policy: Policy) -> dict:
+    """What the policy's look-up holds in memory at the model's point budget, against the belief points alone.
+
+    The look-up over the allowed actions (the one a step searches): each action's merged points in
+    their k-d tree (:class:`ppsr_ros._kernels.Index`), their multiplicities and mean values, and the
+    map from a transition to its merged point. Floor: the belief-point transitions as the model file
+    stores them (points, actions, backed-up values), which any look-up over them has to hold.
+    """
+    look, values = policy._lookup('allowed')
+    parts = dict(zip(('points, leaf by leaf', 'point order', 'nodes', "children's boxes", 'root boxes', 'roots'),
+                     look.index.arrays, strict=True))
+    parts.update({'multiplicities': look.counts, 'mean values': values, 'transition to merged point': look.inverse})
+    mib = {name: a.nbytes / 2**20 for name, a in parts.items()}
+    floor = (policy.points.nbytes + policy.actions.nbytes + policy.backed_up.nbytes) / 2**20
+    total = sum(mib.values())
+    return {'figure': f'policy look-up in memory ({len(policy.points)} belief-point transitions, {look.index.n} '
+                      f'merged points of the {len(look.queried)} allowed actions, their trees and values)',
+            'unit': 'MiB', 'median': total, 'floor': floor,
+            'floor_what': "the belief-point transitions as the model stores them (points, actions, values)",
+            'ratio_to_floor': total / floor, 'target': '- (measured at the budget, issue 14)',
+            'command': 'python benchmarks/filter_step.py', 'stages_MiB': mib}
 
 
 def window_sizes(repeats: int, floor_us: float) -> dict:
