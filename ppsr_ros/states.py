@@ -194,6 +194,14 @@ class StateTracker:
             self._tot[idx] = np.concatenate([self._tot[idx, 1:], tot[:, None]], axis=1)
             self._act[idx] = np.concatenate([self._act[idx, 1:], actions[:, None]], axis=1)
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
+        elif len(idx) == 1:
+            # the live step: its one row's writes in Python scalars, the same writes as below (12.5 against
+            # 2.8 us in process, a planning process beside it)
+            i, new = int(idx[0]), self._project(obs)[0]
+            oldest = int(self._oldest[i])
+            self._obs[i, oldest] = new
+            self._oldest[i] = (oldest + 1) % self.k
+            self._ahead[i] = 2 if self._ahead[i] == 1 else 0
         else:
             self._obs[idx, self._oldest[idx]] = self._project(obs)
             self._oldest[idx] = (self._oldest[idx] + 1) % self.k

@@ -37,6 +37,22 @@ def test_one_live_row_equals_its_batch_row_bit_for_bit(request: pytest.FixtureRe
         np.testing.assert_array_equal(_track(StateTracker.from_model(model, kind), one, 5)[0], batch[i])
 
 
+@pytest.mark.parametrize('kind', STATE_KINDS)
+def test_rows_stepped_one_at_a_time_equal_the_batch(small_room_model: Path, walks, kind: str) -> None:
+    """An evaluation steps only the episodes still running (at its end often one): each row stepped alone, in any
+    order, some prepared ahead, has the batch's state bit for bit."""
+    model = load_model(small_room_model)
+    batch = _track(StateTracker.from_model(model, kind), walks, 5)
+    single = StateTracker.from_model(model, kind)
+    single.start(walks.observations[:, 0])
+    for t in range(5):
+        for i in (7, 0, 11, 3, 1, 2, 4, 5, 6, 8, 9, 10):
+            single.step(walks.actions[i:i + 1, t], walks.observations[i:i + 1, t + 1], rows=np.array([i]))
+            if i % 2:
+                single.prepare(np.array([i]))
+    np.testing.assert_array_equal(single.states(), batch)
+
+
 @pytest.fixture(params=['raw', 'projected'])
 def window_model(request: pytest.FixtureRequest) -> Path:
     """The small room model, and one whose history observations are projected (``history_components``)."""
