@@ -61,7 +61,10 @@ def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: floa
     # share's three (rows, centres) temporaries took 29 against 13 us a row with the embedding (256 rows
     # alone; in the evaluation 18 against 15 us a row beyond the logits); the constant feature is
     # embed_rows' first row
-    logit += (top - (h * h).sum(axis=1) * h_scale)[:, None]
+    if len(h) == 1:  # one row (the live step): the same sums and operations in scalars, a few numpy calls fewer
+        logit += top[0] - (h * h).sum() * h_scale
+    else:
+        logit += (top - (h * h).sum(axis=1) * h_scale)[:, None]
     np.exp(logit, out=logit)
     return _kernels.embed_rows(logit, emb_t)
 
@@ -228,10 +231,13 @@ class StateTracker:
         done = (self.k - 1) * self._width
         if len(idx) == 1:
             # the live step: its one row without the shares' bookkeeping below, the same arithmetic (one
-            # warm row of the projected room model: 47-69 against 63-85 us, four alternations)
-            prepared = self._ahead[idx[0]] == 2
-            return window_states(self._windows(idx).reshape(1, -1), self._hct, self._hc2, self._h_scale,
-                                 self._emb_t, self._acc[idx] if prepared else None, done)
+            # warm row of the projected room model: 47-69 against 63-85 us, four alternations), its window
+            # read from the ring by two slices (the oldest slot on) instead of a gather
+            i = int(idx[0])
+            oldest = int(self._oldest[i])
+            h = np.concatenate((self._obs[i, oldest:], self._obs[i, :oldest])).reshape(1, -1)
+            return window_states(h, self._hct, self._hc2, self._h_scale, self._emb_t,
+                                 self._acc[i:i + 1] if self._ahead[i] == 2 else None, done)
         # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
         # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
