@@ -118,9 +118,9 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
     tracker = StateTracker.from_model(model, 'window')
     width, k_hist = tracker._width, tracker.k
     proj = tracker._proj if tracker._proj is not None else np.eye(tracker.obs_dim)
-    cast = {'pts': pts, 'child_boxes': child_boxes, 'root_boxes': root_boxes, 'old': tracker._hct[:(k_hist - 1) * width],
-            'new': tracker._hct[(k_hist - 1) * width:], 'hc2': tracker._hc2, 'emb': tracker._emb_t, 'proj': proj,
-            'images': images, 'scale': look.scale}
+    cast = {'pts': pts, 'child_boxes': child_boxes, 'root_boxes': root_boxes,
+            'old': tracker._hct[:(k_hist - 1) * width], 'new': tracker._hct[(k_hist - 1) * width:],
+            'hc2': tracker._hc2, 'emb': tracker._emb_t, 'proj': proj, 'images': images, 'scale': look.scale}
     a = {name: np.ascontiguousarray(v, dtype) for name, v in cast.items()}
     h = np.zeros((k_hist, width), dtype)
     acc = np.zeros(a['hc2'].shape[0], dtype)
