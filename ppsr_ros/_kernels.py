@@ -40,8 +40,8 @@ from numba.core import config
 from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
-__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'near_mask', 'neighbours',
-           'q_values']
+__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
+           'neighbours', 'q_values']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -427,6 +427,39 @@ def near_mask(states, actions, n, x, radius2):  # noqa: ANN001, ANN201
         if d2 <= radius2:
             mask |= 1 << actions[i]
     return mask
+
+
+@nb.njit(**_JIT)
+def near_choose(states, actions, count, slots, x, q, first, radius2, out):  # noqa: ANN001, ANN201
+    """The near-revisit rule for rows ``x`` (scaled states) of the episodes in ``slots``, in row order.
+
+    Each episode ``slots[r]`` keeps its first ``count`` scaled states and the actions taken at them in
+    ``states[slot]`` / ``actions[slot]`` (room for one more: the caller grows them). Row ``r`` takes
+    ``first[r]`` unless a state of its episode lies within squared distance ``radius2``
+    (:func:`near_mask`); then the best-valued action of ``q[r]`` not taken near it (the first of equal
+    values; ``first[r]`` when every one has been), and the state and the action are remembered. Returns
+    how many rows were revisits (:class:`ppsr_ros.planning.Visits`).
+    """
+    revisits = 0
+    for r in range(slots.shape[0]):
+        s = slots[r]
+        n = count[s]
+        mask = near_mask(states[s], actions[s], n, x[r], radius2)
+        j = first[r]
+        if mask:
+            revisits += 1
+            best = -1
+            for a in range(q.shape[1]):
+                if not mask >> a & 1 and (best < 0 or q[r, a] > q[r, best]):
+                    best = a
+            if best >= 0:
+                j = best
+        for c in range(x.shape[1]):
+            states[s, n, c] = x[r, c]
+        actions[s, n] = j
+        count[s] = n + 1
+        out[r] = j
+    return revisits
 
 
 # -- k-NN look-up over merged belief points ------------------------------------------------------

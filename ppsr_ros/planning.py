@@ -89,38 +89,47 @@ class Visits:
     With radius 0 (the exact rule) keyed by episode id and the state's bytes (float64): the live runtime
     (one row) and the evaluation (a batch) see bit-for-bit the same states, so they remember alike. With
     a radius r > 0 each episode keeps its scaled states and the action taken at each, and a state's tried
-    actions are those taken within r of it (the same arithmetic for a live row and a batch row).
-    ``revisits`` counts the steps that met a state their episode had been in (or near).
+    actions are those taken within r of it (the same compiled rule, :func:`ppsr_ros._kernels.near_choose`,
+    for a live row and a batch's rows). ``revisits`` counts the steps that met a state their episode had
+    been in (or near).
     """
 
     def __init__(self) -> None:
         self._taken: dict[int, dict[bytes, int]] = {}
-        self._near: dict[int, list[Any]] = {}  # episode -> [scaled states (cap, d), actions (cap,), count]
         self.revisits = 0
+        self.forget()
 
     def forget(self, episodes: NDArray[np.integer] | None = None) -> None:
         """Drop what the given episodes (all when None) remember."""
         if episodes is None:
             self._taken.clear()
-            self._near.clear()
+            self._pool(0)
             return
         for e in np.asarray(episodes).reshape(-1).tolist():
             self._taken.pop(int(e), None)
-            self._near.pop(int(e), None)
+            slot = self._slot.pop(int(e), None)
+            if slot is not None:
+                self._count[slot] = 0
+                self._free.append(slot)
 
     def choose(self, episode: int, state: FloatArray, q: FloatArray, first: int, *, radius: float = 0.0,
                scale: FloatArray | None = None) -> int:
         """The allowed-action index to take at ``state`` (``q``: the allowed actions' values), where a
         first visit takes ``first``; the choice is remembered. ``radius`` > 0: a state within ``radius``
         of one the episode has been in, after dividing by ``scale`` (when given), is a revisit of it."""
-        if radius > 0.0:
-            x = np.asarray(state, np.float64).reshape(-1)
+        if radius > 0.0:  # one row of choose_near, without its batch's conversions (25 against 10 us)
+            x = np.asarray(state, np.float64).reshape(1, -1)
             x = x if scale is None else x / scale
-            mask = self._near_mask(episode, x, radius)
-        else:
-            seen = self._taken.setdefault(episode, {})
-            key = np.ascontiguousarray(state, np.float64).tobytes()
-            mask = seen.get(key)
+            self._one[0] = self._slot_of(int(episode), x.shape[1])
+            self._room(self._one[:1])
+            self._one[1] = first
+            self.revisits += _kernels.near_choose(self._states, self._actions, self._count, self._one[:1], x,
+                                                  np.asarray(q, np.float64).reshape(1, -1), self._one[1:2],
+                                                  radius * radius, self._one[2:])
+            return int(self._one[2])
+        seen = self._taken.setdefault(episode, {})
+        key = np.ascontiguousarray(state, np.float64).tobytes()
+        mask = seen.get(key)
         j = first
         if mask is not None:
             self.revisits += 1
@@ -128,30 +137,67 @@ class Visits:
                 if not mask >> a & 1:
                     j = a
                     break
-        if radius > 0.0:
-            self._remember_near(episode, x, j)
-        else:
-            seen[key] = (mask or 0) | 1 << j
+        seen[key] = (mask or 0) | 1 << j
         return j
 
-    def _near_mask(self, episode: int, x: FloatArray, radius: float) -> int | None:
-        """The actions the episode took within ``radius`` of ``x`` (a bitmask), None where it never was near."""
-        entry = self._near.get(episode)
-        if entry is None:
-            entry = self._near[episode] = [np.empty((8, len(x))), np.empty(8, np.int64), 0]
-        # compiled: as numpy calls a step took 50 against 7.8 us (both cores busy)
-        mask = _kernels.near_mask(entry[0], entry[1], entry[2], x, radius * radius)
-        return mask or None
+    def choose_near(self, episodes: NDArray[np.integer], states: FloatArray, q: FloatArray,
+                    first: NDArray[np.integer], *, radius: float, scale: FloatArray | None = None) -> NDArray[np.intp]:
+        """:meth:`choose` with a radius for rows of episodes at once (as one after the other, in row order).
 
-    def _remember_near(self, episode: int, x: FloatArray, j: int) -> None:
-        entry = self._near[episode]
-        states, actions, n = entry
-        if n == len(states):  # grow by doubling: a long live episode stays linear
-            entry[0] = states = np.concatenate([states, np.empty_like(states)])
-            entry[1] = actions = np.concatenate([actions, np.empty_like(actions)])
-        states[n] = x
-        actions[n] = j
-        entry[2] = n + 1
+        Compiled (as a Python loop over a batch's rows it took 2.7 s of a 10,000-episode evaluation).
+        """
+        ids = np.asarray(episodes, np.int64).reshape(-1)
+        x = np.asarray(states, np.float64).reshape(len(ids), -1)
+        x = np.ascontiguousarray(x if scale is None else x / scale)
+        slots = self._slots(ids, x.shape[1])
+        out = np.empty(len(ids), np.intp)
+        self.revisits += _kernels.near_choose(self._states, self._actions, self._count, slots, x,
+                                              np.ascontiguousarray(np.reshape(q, (len(ids), -1)), np.float64),
+                                              np.asarray(first, np.intp).reshape(-1), radius * radius, out)
+        return out
+
+    def _pool(self, dim: int) -> None:
+        """An empty pool for states of ``dim`` values (radius > 0): each remembering episode one slot, its states
+        ``(slot, step, coordinate)``, slots and steps grown by doubling."""
+        self._slot: dict[int, int] = {}
+        self._free: list[int] = []
+        self._states = np.empty((0, 8, dim))
+        self._actions = np.empty((0, 8), np.int64)
+        self._count = np.empty(0, np.int64)
+        self._one = np.empty(3, np.intp)  # one row's slot, first choice and choice (choose)
+
+    def _slots(self, ids: NDArray[np.int64], dim: int) -> NDArray[np.intp]:
+        """The pool's slot of each episode (new ones for episodes it has not seen), with room for one more state."""
+        slots = np.array([self._slot_of(e, dim) for e in ids.tolist()], np.intp)
+        self._room(slots)
+        return slots
+
+    def _slot_of(self, episode: int, dim: int) -> int:
+        """The pool's slot of ``episode``; a free one (the pool's slots doubled when none is) for a new episode."""
+        slot = self._slot.get(episode)
+        if slot is not None:
+            if self._states.shape[2] != dim:
+                raise ValueError(f'states of {dim} values; this memory holds states of {self._states.shape[2]}')
+            return slot
+        if self._states.shape[2] != dim:
+            if self._slot:
+                raise ValueError(f'states of {dim} values; this memory holds states of {self._states.shape[2]}')
+            self._pool(dim)
+        if not self._free:
+            n = len(self._count)
+            grow = max(n, 8)
+            self._states = np.concatenate([self._states, np.empty((grow, *self._states.shape[1:]))])
+            self._actions = np.concatenate([self._actions, np.empty((grow, self._actions.shape[1]), np.int64)])
+            self._count = np.concatenate([self._count, np.zeros(grow, np.int64)])
+            self._free.extend(range(n + grow - 1, n - 1, -1))
+        slot = self._slot[episode] = self._free.pop()
+        return slot
+
+    def _room(self, slots: NDArray[np.intp]) -> None:
+        """Room for one more state in each of ``slots`` (the steps of every slot doubled when one is full)."""
+        if len(slots) and int(self._count[slots].max()) >= self._states.shape[1]:
+            self._states = np.concatenate([self._states, np.empty_like(self._states)], axis=1)
+            self._actions = np.concatenate([self._actions, np.empty_like(self._actions)], axis=1)
 
 
 class _Lookup:
@@ -286,10 +332,12 @@ class Policy:
             coin = counter_uniform(coin_key, ids, steps)
             pick = counter_integers(pick_key, ids, steps, len(self.allowed))
             best = np.where(coin < self.explore, pick, best)
-        if remember:
+        if remember and self.revisit_radius > 0.0:
+            best = visits.choose_near(ids, beliefs, q, best, radius=self.revisit_radius,  # type: ignore[union-attr]
+                                      scale=self.scale)
+        elif remember:
             rows = np.asarray(beliefs, np.float64).reshape(len(q), -1)
-            best = np.array([visits.choose(e, rows[i], q[i], j, radius=self.revisit_radius,  # type: ignore[union-attr]
-                                           scale=self.scale)
+            best = np.array([visits.choose(e, rows[i], q[i], j)  # type: ignore[union-attr]
                              for i, (e, j) in enumerate(zip(ids.tolist(), best.tolist(), strict=True))], np.intp)  # type: ignore[union-attr]
         return self.allowed[best], q[np.arange(len(q)), best]
 

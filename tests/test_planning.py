@@ -174,6 +174,47 @@ def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one(radius: floa
     assert batch.revisits == single.revisits > 100
 
 
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_the_near_memory_is_the_rule_written_plainly(seed: int) -> None:
+    """``Visits`` within a radius against the rule written out in Python: many episodes at once (more than its
+    pool's first slots), long ones (more steps than a slot first holds), episodes forgotten and their slots
+    taken by new ones, equal values and states on a grid (exact distances at the radius): the same actions
+    and the same count of revisits."""
+    rng = np.random.default_rng(seed)
+    dim, n_actions, radius = 3, 4, 0.5
+    visits, plain, revisits = Visits(), {}, 0
+    for step in range(60):
+        ids = rng.choice(40, size=int(rng.integers(1, 30)), replace=False)
+        x = rng.integers(-2, 3, size=(len(ids), dim)) * 0.25 + (rng.random((len(ids), dim)) < 0.3) * 0.01
+        q = rng.integers(0, 3, size=(len(ids), n_actions)).astype(float)
+        q[rng.random(q.shape) < 0.1] = -np.inf
+        first = rng.integers(0, n_actions, size=len(ids))
+        got = visits.choose_near(ids, x, q, first, radius=radius, scale=np.full(dim, 0.5))
+        for r, e in enumerate(ids.tolist()):
+            y = x[r] / 0.5
+            mask = 0
+            for seen, j in plain.get(e, []):
+                d2 = 0.0
+                for c in range(dim):
+                    d2 += (seen[c] - y[c]) ** 2
+                if d2 <= radius * radius:
+                    mask |= 1 << j
+            j = int(first[r])
+            if mask:
+                revisits += 1
+                untried = [a for a in range(n_actions) if not mask >> a & 1]
+                if untried:
+                    j = max(untried, key=lambda a: (q[r, a], -a))
+            plain.setdefault(e, []).append((y, j))
+            assert got[r] == j, (step, r)
+        if step % 7 == 6:
+            gone = rng.choice(40, size=10, replace=False)
+            visits.forget(gone)
+            for e in gone.tolist():
+                plain.pop(e, None)
+    assert visits.revisits == revisits > 50
+
+
 def test_a_state_near_a_visited_one_is_a_revisit_within_the_radius() -> None:
     """``revisit_radius`` r > 0: a state within r of one its episode has been in (after dividing by the look-up's
     scale) is a revisit, and the actions taken anywhere within r of it count as tried; beyond r, or with r = 0
