@@ -194,8 +194,16 @@ class Visits:
         return slot
 
     def _room(self, slots: NDArray[np.intp]) -> None:
-        """Room for one more state in each of ``slots`` (the steps of every slot doubled when one is full)."""
-        if len(slots) and int(self._count[slots].max()) >= self._states.shape[1]:
+        """Room for a state more per row of ``slots`` (the steps of every slot doubled while one would overflow):
+        the compiled rule writes without bounds checks."""
+        if not len(slots):
+            return
+        if len(slots) == 1:
+            need = int(self._count[slots[0]]) + 1
+        else:  # an episode twice in one call (the evaluation never does it) takes two states
+            held, times = np.unique(slots, return_counts=True)
+            need = int((self._count[held] + times).max())
+        while need > self._states.shape[1]:
             self._states = np.concatenate([self._states, np.empty_like(self._states)], axis=1)
             self._actions = np.concatenate([self._actions, np.empty_like(self._actions)], axis=1)
 

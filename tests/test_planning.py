@@ -177,14 +177,16 @@ def test_the_memory_of_a_batch_is_the_memory_of_its_rows_one_by_one(radius: floa
 @pytest.mark.parametrize('seed', [0, 1, 2])
 def test_the_near_memory_is_the_rule_written_plainly(seed: int) -> None:
     """``Visits`` within a radius against the rule written out in Python: many episodes at once (more than its
-    pool's first slots), long ones (more steps than a slot first holds), episodes forgotten and their slots
-    taken by new ones, equal values and states on a grid (exact distances at the radius): the same actions
-    and the same count of revisits."""
+    pool's first slots), long ones (more steps than a slot first holds), one episode many times in a call,
+    episodes forgotten and their slots taken by new ones, equal values and states on a grid (exact distances
+    at the radius): the same actions and the same count of revisits."""
     rng = np.random.default_rng(seed)
     dim, n_actions, radius = 3, 4, 0.5
     visits, plain, revisits = Visits(), {}, 0
     for step in range(60):
         ids = rng.choice(40, size=int(rng.integers(1, 30)), replace=False)
+        if step % 10 == 3:  # one episode many times in one call: as one call after the other
+            ids = np.concatenate([ids, np.full(20, ids[0])])
         x = rng.integers(-2, 3, size=(len(ids), dim)) * 0.25 + (rng.random((len(ids), dim)) < 0.3) * 0.01
         q = rng.integers(0, 3, size=(len(ids), n_actions)).astype(float)
         q[rng.random(q.shape) < 0.1] = -np.inf
