@@ -174,15 +174,13 @@ class Visits:
 
     def _slot_of(self, episode: int, dim: int) -> int:
         """The pool's slot of ``episode``; a free one (the pool's slots doubled when none is) for a new episode."""
-        slot = self._slot.get(episode)
-        if slot is not None:
-            if self._states.shape[2] != dim:
-                raise ValueError(f'states of {dim} values; this memory holds states of {self._states.shape[2]}')
-            return slot
         if self._states.shape[2] != dim:
             if self._slot:
                 raise ValueError(f'states of {dim} values; this memory holds states of {self._states.shape[2]}')
             self._pool(dim)
+        slot = self._slot.get(episode)
+        if slot is not None:
+            return slot
         if not self._free:
             n = len(self._count)
             grow = max(n, 8)

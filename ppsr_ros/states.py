@@ -231,13 +231,10 @@ class StateTracker:
         done = (self.k - 1) * self._width
         if len(idx) == 1:
             # the live step: its one row without the shares' bookkeeping below, the same arithmetic (one
-            # warm row of the projected room model: 47-69 against 63-85 us, four alternations), its window
-            # read from the ring by two slices (the oldest slot on) instead of a gather
+            # warm row of the projected room model: 47-69 against 63-85 us, four alternations)
             i = int(idx[0])
-            oldest = int(self._oldest[i])
-            h = np.concatenate((self._obs[i, oldest:], self._obs[i, :oldest])).reshape(1, -1)
-            return window_states(h, self._hct, self._hc2, self._h_scale, self._emb_t,
-                                 self._acc[i:i + 1] if self._ahead[i] == 2 else None, done)
+            return window_states(self._windows(idx).reshape(1, -1), self._hct, self._hc2, self._h_scale,
+                                 self._emb_t, self._acc[i:i + 1] if self._ahead[i] == 2 else None, done)
         # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
         # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
@@ -257,6 +254,10 @@ class StateTracker:
 
     def _windows(self, rows: NDArray[np.intp]) -> FloatArray:
         """``(len(rows), k, D)`` (``k, r`` projected): each row's last ``k`` observations, oldest first."""
+        if len(rows) == 1:  # the live step (its state, then its prepare): the ring by two slices, not a gather
+            i = int(rows[0])
+            oldest = int(self._oldest[i])
+            return np.concatenate((self._obs[i, oldest:], self._obs[i, :oldest]))[None]
         return self._obs[rows[:, None], (self._oldest[rows, None] + np.arange(self.k)) % self.k]
 
     def _check(self, obs: FloatArray) -> FloatArray:
