@@ -87,26 +87,24 @@ def main() -> None:
 
 
 class _BlasKernels:
-    """:mod:`ppsr_ros._kernels` with the logits and the row products by BLAS (numpy's float64 matrix product).
+    """:mod:`ppsr_ros._kernels` with the window state's products by BLAS (numpy's float64 matrix product).
 
     Put in for :mod:`ppsr_ros.states`' kernels, so that the state is ``window_states`` itself with its
-    products summed in BLAS's order (the fixed-order embedding product beside BLAS threads cost 10 s more).
+    products summed in BLAS's order and the rest as ``_kernels.window_rows`` forms it (numpy's ``exp``).
     """
 
     def __getattr__(self, name: str):  # noqa: ANN204
         return getattr(_kernels, name)
 
     @staticmethod
-    def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False,
-               acc: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray, h_scale: float,
+                    mt: np.ndarray, acc: np.ndarray | None = None) -> np.ndarray:
         out = obs @ ct - c2 if acc is None else acc + obs @ ct - c2
         top = out.max(axis=1)
         out -= top[:, None]
-        return (out, top) if with_max else out
-
-    @staticmethod
-    def embed_rows(w: np.ndarray, mt: np.ndarray) -> np.ndarray:
-        return mt[0] + w @ mt[1:]
+        out += (top - hh * h_scale)[:, None]
+        np.exp(out, out=out)
+        return mt[0] + out @ mt[1:]
 
 
 def _stages(stages: dict[str, float]) -> dict[str, float]:

@@ -9,8 +9,10 @@ matrix-matrix product. Every row here is computed by one row function in a fixed
 the batch; the batch entry points only spread rows over threads (the look-up takes a batch's rows
 in Z order, nearby beliefs one after the other, for the caches), and for one live row the columns
 of a big product (the window state) or the actions' searches (the look-up): no sum's order depends
-on how the work is spread. numpy's elementwise ``exp`` and row sums sit in between (they too do not
-depend on the batch). The big products of a batch (the window state's 2000 history kernels over 900
+on how the work is spread. numpy's row sums and the filter's elementwise ``exp`` sit in between (they
+too do not depend on the batch); the window state's ``exp`` is glibc's, called inside its compiled pass
+(:func:`window_rows`; numpy's float64 ``exp`` is glibc's too where it has no AVX-512 path, as here:
+the same bits on 10^7 values). The big products of a batch (the window state's 2000 history kernels over 900
 values, the filter's logits) are summed in tiles of 4 rows x 16 columns (8 without AVX-512) held in
 vector registers, written in LLVM IR (:func:`_tile_sums`), each entry's additions in the same order
 as the scalar loop that takes the rest: 1.3-1.5 x the scalar loops on the evaluation's window states.
@@ -32,6 +34,8 @@ No ``fastmath``: results must not depend on how LLVM reassociates sums.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
 from llvmlite import ir
@@ -40,8 +44,8 @@ from numba.core import config
 from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
-__all__ = ['Index', 'dots', 'embed_rows', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
-           'neighbours', 'q_values']
+__all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
+           'neighbours', 'q_values', 'window_rows']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -288,67 +292,84 @@ def dots(obs: np.ndarray, ct: np.ndarray, acc: np.ndarray | None = None) -> np.n
     return out
 
 
-def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, *, with_max: bool = False, acc: np.ndarray | None = None
-           ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """``obs @ ct - c2`` for ``(N, D)`` observations, less each row's maximum, in a fixed order.
-
-    With ``with_max``, also each row's maximum (what was subtracted). With ``acc``, the sums continue
-    from it (:func:`dots`: ``obs`` and ``ct`` are then the values and rows not summed yet). See
-    :func:`_dots_rows`.
-    """
+def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
+    """``obs @ ct - c2`` for ``(N, D)`` observations, less each row's maximum, in a fixed order (:func:`_dots_rows`)."""
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     tops = np.empty(len(obs))
-    if len(obs) > 8 or (acc is None and len(obs) * ct.size < _SPLIT_LOGITS):  # one call: the filter's live step
-        out = np.empty((len(obs), ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
+    out = np.empty((len(obs), ct.shape[1]))
+    if len(obs) > 8 or len(obs) * ct.size < _SPLIT_LOGITS:  # one call: the filter's live step
         run = _logits_parallel if len(obs) > 8 else _logits_serial
-        run(obs, ct, c2, out, tops, _row_block(len(obs)), acc is not None)
+        run(obs, ct, c2, out, tops, _row_block(len(obs)), False)
     else:
-        out = dots(obs, ct, acc)
+        _dots(obs, ct, out, False)
         _less_top(out, c2, tops, 0, len(obs))
-    return (out, tops) if with_max else out
+    return out
 
 
 @nb.njit(**_JIT)
-def _embed_rows(w, mt, out, lo, hi):  # noqa: ANN001, ANN202
-    """``out[r] = [1, w[r]] @ mt`` for rows ``lo..hi-1``: the constant feature's row first, then ``w``'s
-    in order, each entry summed alone (the same additions, in the same order, whatever the batch)."""
-    n_w = w.shape[1]
-    n_out = mt.shape[1]
+def _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi):  # noqa: ANN001, ANN202
+    """``res[r] = [1, exp(out[r] - c2 - top + (top - hh[r] h_scale))] @ mt``, rows ``lo..hi-1`` from the sums ``out``.
+
+    ``top`` is the row's largest ``out[r] - c2`` (:func:`_less_top`, whose writes it makes); each kernel
+    value is formed as it is used and summed into the row's state after the constant feature's row of
+    ``mt``, feature after feature (the roundings of the logits less their maximum, the norm term added,
+    numpy's ``exp`` -- glibc's, which numba calls too -- and :func:`_dots_scalar`'s order of additions).
+    """
+    n_out = out.shape[1]
+    d = mt.shape[1]
     for r in range(lo, hi):
-        o = out[r]
+        top = -np.inf
         for j in range(n_out):
+            out[r, j] -= c2[j]
+            top = max(top, out[r, j])
+        term = top - hh[r] * h_scale
+        o = res[r]
+        for j in range(d):
             o[j] = 0.0
             o[j] += 1.0 * mt[0, j]
-        for p in range(n_w):
-            v = w[r, p]
+        for p in range(n_out):
+            v = math.exp((out[r, p] - top) + term)
             row = mt[p + 1]
-            for j in range(n_out):
+            for j in range(d):
                 o[j] += v * row[j]
 
 
 @nb.njit(parallel=True, **_JIT)
-def _embed_parallel(w, mt, out, block):  # noqa: ANN001, ANN202
-    n = w.shape[0]
+def _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, block, resume):  # noqa: ANN001, ANN202
+    n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
-        _embed_rows(w, mt, out, b * block, min(n, (b + 1) * block))
+        lo, hi = b * block, min(n, (b + 1) * block)
+        _dots_rows(obs, ct, out, lo, hi, 0, ct.shape[1], resume)
+        _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi)
 
 
-def embed_rows(w: np.ndarray, mt: np.ndarray) -> np.ndarray:
-    """``[1, w] @ mt`` (a constant feature before ``w``'s), each row computed alone in a fixed order.
+def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray, h_scale: float, mt: np.ndarray,
+                acc: np.ndarray | None = None) -> np.ndarray:
+    """The window state ``[1, exp(obs @ ct - c2 - hh h_scale)] @ mt`` of each row, in one fixed order.
 
-    One row equals a batch row bit for bit, and equals ``[1, w] @ mt`` summed row of ``mt`` after row
-    from zero (the window state's kernel features and the history embedding, :mod:`ppsr_ros.states`).
+    ``hh``: each row's squared norm (the window's stacked values, as numpy sums them). The exponent is
+    formed less the row's largest ``obs @ ct - c2`` and plus it again with the norm term, as
+    :mod:`ppsr_ros.states` did with numpy. With ``acc``, the sums continue from it (:func:`dots`:
+    ``obs`` and ``ct`` are then the values and rows not summed yet). A row alone (the live step: its
+    products over both cores when big) equals the same row in a batch (blocks of rows over threads,
+    each block's products, kernel values and embedding in one pass) bit for bit. One compiled call
+    instead of the logits, numpy's ``exp`` and the embedding apart: the kernel values are never
+    written out, and a batch's ``exp`` is spread over the threads.
     """
-    w = np.ascontiguousarray(w, dtype=np.float64)
+    obs = np.ascontiguousarray(obs, dtype=np.float64)
     mt = np.ascontiguousarray(mt, dtype=np.float64)
-    if mt.shape[0] != w.shape[1] + 1:
-        raise ValueError(f'{w.shape[1]} features and a constant need {w.shape[1] + 1} rows, got {mt.shape[0]}')
-    out = np.empty((len(w), mt.shape[1]))
-    if len(w) > 8:
-        _embed_parallel(w, mt, out, 8)
+    if mt.shape[0] != ct.shape[1] + 1:
+        raise ValueError(f'{ct.shape[1]} features and a constant need {ct.shape[1] + 1} rows, got {mt.shape[0]}')
+    n = len(obs)
+    out = np.empty((n, ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
+    res = np.empty((n, mt.shape[1]))
+    hh = np.ascontiguousarray(hh, dtype=np.float64)
+    if n > 8:
+        _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, _row_block(n), acc is not None)
     else:
-        _embed_rows(w, mt, out, 0, len(w))
-    return out
+        _dots(obs, ct, out, acc is not None)
+        _kernel_embed(out, c2, hh, h_scale, mt, res, 0, n)
+    return res
 
 
 @nb.njit(**_JIT)

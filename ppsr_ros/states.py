@@ -53,20 +53,11 @@ def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: floa
     ``acc``: the sums ``h[:, :done] @ hct[:done]`` already formed (:func:`ppsr_ros._kernels.dots`); the
     rest is summed on from them, which gives the state bit for bit as summing at once.
     """
+    # each row's squared norm as numpy sums it; one row (the live step) in a scalar, a few numpy calls fewer
+    hh = np.array([(h * h).sum()]) if len(h) == 1 else (h * h).sum(axis=1)
     if acc is None:
-        logit, top = _kernels.logits(h, hct, hc2, with_max=True)
-    else:
-        logit, top = _kernels.logits(h[:, done:], hct[done:], hc2, with_max=True, acc=acc)
-    # the kernel values exp(-|h - c|^2 / 2 sigma^2), in place, the same operations as out of place: a
-    # share's three (rows, centres) temporaries took 29 against 13 us a row with the embedding (256 rows
-    # alone; in the evaluation 18 against 15 us a row beyond the logits); the constant feature is
-    # embed_rows' first row
-    if len(h) == 1:  # one row (the live step): the same sums and operations in scalars, a few numpy calls fewer
-        logit += top[0] - (h * h).sum() * h_scale
-    else:
-        logit += (top - (h * h).sum(axis=1) * h_scale)[:, None]
-    np.exp(logit, out=logit)
-    return _kernels.embed_rows(logit, emb_t)
+        return _kernels.window_rows(h, hct, hc2, hh, h_scale, emb_t)
+    return _kernels.window_rows(h[:, done:], hct[done:], hc2, hh, h_scale, emb_t, acc)
 
 
 class StateTracker:

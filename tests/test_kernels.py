@@ -185,24 +185,36 @@ def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_ou
     for m in (1, n_in // 3, n_in - 1):  # a cut inside a pass of eight rows, too
         np.testing.assert_array_equal(_kernels.dots(x[:, m:], ct[m:], _kernels.dots(x[:, :m], ct[:m])), want)
     c2 = rng.normal(size=n_out)
-    logit, top = _kernels.logits(x, ct, c2, with_max=True)
-    np.testing.assert_array_equal(top, (want - c2).max(1))
-    np.testing.assert_array_equal(logit, (want - c2) - top[:, None])
-    resumed, top2 = _kernels.logits(x[:, 2:], ct[2:], c2, with_max=True, acc=_kernels.dots(x[:, :2], ct[:2]))
-    np.testing.assert_array_equal(resumed, logit)
-    np.testing.assert_array_equal(top2, top)
+    want_logit = want - c2
+    np.testing.assert_array_equal(_kernels.logits(x, ct, c2), want_logit - want_logit.max(1)[:, None])
 
 
-@pytest.mark.parametrize('rows', [1, 8, 9, 40])
-def test_embed_rows_sum_the_constant_then_the_features_in_order_bit_for_bit(rows: int) -> None:
-    """The window state's last product, ``[1, w] @ mt``: the constant feature's row first, then each
-    feature's in order, whatever the batch (a row alone, the serial and the threaded paths)."""
-    rng = np.random.default_rng(rows)
-    w = np.exp(-rng.uniform(0, 8, size=(rows, 300)))
-    mt = rng.normal(size=(301, 5)) * 10.0 ** rng.integers(-3, 4, size=(301, 1))  # magnitudes apart: order shows
-    want = _reference_dots(np.concatenate([np.ones((rows, 1)), w], axis=1), mt)
-    got = _kernels.embed_rows(w, mt)
-    np.testing.assert_array_equal(got, want)
-    np.testing.assert_array_equal(_kernels.embed_rows(w[-1:], mt), want[-1:])
-    with pytest.raises(ValueError, match='need 301 rows'):
-        _kernels.embed_rows(w, mt[1:])
+def _reference_window(x: np.ndarray, ct: np.ndarray, c2: np.ndarray, h_scale: float, mt: np.ndarray) -> np.ndarray:
+    """The window state's roundings spelled out: the in-order sums less ``c2``, less the row's maximum,
+    the maximum less the norm term added back, numpy's ``exp``, then ``[1, w] @ mt`` summed in order."""
+    logit = _reference_dots(x, ct) - c2
+    top = logit.max(1)
+    w = np.exp((logit - top[:, None]) + (top - (x * x).sum(axis=1) * h_scale)[:, None])
+    return _reference_dots(np.concatenate([np.ones((len(x), 1)), w], axis=1), mt)
+
+
+@pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (1, 70, 1000), (8, 30, 64), (9, 30, 64), (40, 45, 300),
+                                               (3, 200, 400)])
+def test_window_rows_form_the_state_in_one_order_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
+    """The window state in one compiled pass (a row alone with its products over threads, a few rows
+    serial, a batch in blocks over threads) equals the same roundings done one after the other, and
+    summing on from the first values' sums (the live step's prepared share) gives the same bits."""
+    rng = np.random.default_rng(rows * 7 + n_out)
+    x = rng.normal(size=(rows, n_in))
+    ct = rng.normal(size=(n_in, n_out)) / n_in
+    c2 = rng.uniform(0, 3, size=n_out)
+    mt = rng.normal(size=(n_out + 1, 5)) * 10.0 ** rng.integers(-3, 4, size=(n_out + 1, 1))  # magnitudes apart
+    want = _reference_window(x, ct, c2, 0.3, mt)
+    hh = (x * x).sum(axis=1)
+    np.testing.assert_array_equal(_kernels.window_rows(x, ct, c2, hh, 0.3, mt), want)
+    np.testing.assert_array_equal(_kernels.window_rows(x[-1:], ct, c2, hh[-1:], 0.3, mt), want[-1:])
+    m = n_in // 3
+    np.testing.assert_array_equal(_kernels.window_rows(x[:, m:], ct[m:], c2, hh, 0.3, mt,
+                                                       _kernels.dots(x[:, :m], ct[:m])), want)
+    with pytest.raises(ValueError, match=f'need {n_out + 1} rows'):
+        _kernels.window_rows(x, ct, c2, hh, 0.3, mt[1:])
