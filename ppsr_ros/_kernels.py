@@ -526,17 +526,17 @@ def tree(points: np.ndarray, starts: np.ndarray, size: int = LEAF) -> tuple[np.n
 @nb.njit(**_JIT)
 def _gap(boxes, row, at, q):  # noqa: ANN001, ANN202
     """Squared distance from ``q`` to the box ``boxes[row, at:at + 2d]`` (its lower corner, then its upper),
-    summed like a point's distance from gaps no larger."""
+    summed like a point's distance from gaps no larger.
+
+    Each coordinate's gap is the larger of ``lower - q`` and ``q - upper``, or 0 inside: the same value
+    as branching on which side ``q`` lies (the other difference is then negative; an empty box's
+    infinite corners give an infinite gap either way), without the branches, which the search could
+    not predict: 11.6 against 19.1 us a search of a batch, the same neighbours (2026-12-24).
+    """
     d = q.shape[0]
     g = 0.0
     for c in range(d):
-        x = 0.0
-        lo = boxes[row, at + c]
-        hi = boxes[row, at + d + c]
-        if q[c] < lo:
-            x = lo - q[c]
-        elif q[c] > hi:
-            x = q[c] - hi
+        x = max(max(boxes[row, at + c] - q[c], q[c] - boxes[row, at + d + c]), 0.0)
         g += x * x
     return g
 
@@ -561,6 +561,7 @@ def _nearest(points, order, nodes, child_boxes, root, root_gap, q, k, nn, dist, 
         return
     worst = np.inf
     worst_i = sentinel
+    filled = 0
     stack[0] = root
     gaps[0] = root_gap
     top = 1
@@ -573,16 +574,17 @@ def _nearest(points, order, nodes, child_boxes, root, root_gap, q, k, nn, dist, 
         if a >= 0:
             b = nodes[node, 1]
             ga, gb = _gap(child_boxes, node, 0, q), _gap(child_boxes, node, 2 * d, q)
-            if ga > gb:
-                a, b, ga, gb = b, a, gb, ga
-            if gb <= worst:  # the farther child below, the nearer on top
-                stack[top] = b
-                gaps[top] = gb
-                top += 1
-            if ga <= worst:
-                stack[top] = a
-                gaps[top] = ga
-                top += 1
+            swap = ga > gb
+            near, far = (b, a) if swap else (a, b)
+            g_near, g_far = (gb, ga) if swap else (ga, gb)
+            # the farther child below, the nearer on top, each only within the k-th distance: written
+            # always, kept by moving the top (no branch to predict)
+            stack[top] = far
+            gaps[top] = g_far
+            top += g_far <= worst
+            stack[top] = near
+            gaps[top] = g_near
+            top += g_near <= worst
             continue
         start = nodes[node, 2]
         m = nodes[node, 3] - start
@@ -600,7 +602,10 @@ def _nearest(points, order, nodes, child_boxes, root, root_gap, q, k, nn, dist, 
             s = buf[i]
             if s < worst or (s == worst and order[start + i] < worst_i):
                 p = order[start + i]
-                t = k - 1
+                # below the filled places all are (inf, sentinel): start there, not at the last place (the
+                # same list: shifting those moved nothing)
+                t = filled if filled < k else k - 1
+                filled += 1
                 while t > 0 and (dist[t - 1] > s or (dist[t - 1] == s and nn[t - 1] > p)):
                     dist[t] = dist[t - 1]
                     nn[t] = nn[t - 1]
