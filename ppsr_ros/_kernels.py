@@ -308,30 +308,45 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
 
 @nb.njit(**_JIT)
 def _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi):  # noqa: ANN001, ANN202
-    """``res[r] = [1, exp(out[r] - c2 - top + (top - hh[r] h_scale))] @ mt``, rows ``lo..hi-1`` from the sums ``out``.
+    """``res[r] = [1, exp(out[r] - c2 - top + (top - hh[r] h_scale))] @ mt`` rows ``lo..hi-1``, from the sums ``out``.
 
-    ``top`` is the row's largest ``out[r] - c2`` (:func:`_less_top`, whose writes it makes); each kernel
-    value is formed as it is used and summed into the row's state after the constant feature's row of
-    ``mt``, feature after feature (the roundings of the logits less their maximum, the norm term added,
-    numpy's ``exp`` -- glibc's, which numba calls too -- and :func:`_dots_scalar`'s order of additions).
+    ``top`` is the row's largest ``out[r] - c2`` (:func:`_less_top`, whose writes it makes); the kernel
+    values are written over ``out[r]``, then summed into the row's state after the constant feature's
+    row of ``mt``, feature after feature (the roundings of the logits less their maximum, the norm term
+    added, numpy's ``exp`` -- glibc's, which numba calls too -- and :func:`_dots_scalar`'s order of
+    additions). Four of the state's coordinates are summed at once in registers, the rest one by one
+    (each coordinate's sum is its own: the same additions in the same order either way).
     """
     n_out = out.shape[1]
     d = mt.shape[1]
     for r in range(lo, hi):
+        w = out[r]
         top = -np.inf
         for j in range(n_out):
-            out[r, j] -= c2[j]
-            top = max(top, out[r, j])
+            w[j] -= c2[j]
+            top = max(top, w[j])
         term = top - hh[r] * h_scale
-        o = res[r]
-        for j in range(d):
-            o[j] = 0.0
-            o[j] += 1.0 * mt[0, j]
         for p in range(n_out):
-            v = math.exp((out[r, p] - top) + term)
-            row = mt[p + 1]
-            for j in range(d):
-                o[j] += v * row[j]
+            w[p] = math.exp((w[p] - top) + term)
+        head = mt[0]
+        j = 0
+        while j + 4 <= d:
+            s0, s1 = 0.0 + 1.0 * head[j], 0.0 + 1.0 * head[j + 1]
+            s2, s3 = 0.0 + 1.0 * head[j + 2], 0.0 + 1.0 * head[j + 3]
+            for p in range(n_out):
+                v = w[p]
+                row = mt[p + 1]
+                s0 += v * row[j]
+                s1 += v * row[j + 1]
+                s2 += v * row[j + 2]
+                s3 += v * row[j + 3]
+            res[r, j], res[r, j + 1], res[r, j + 2], res[r, j + 3] = s0, s1, s2, s3
+            j += 4
+        for c in range(j, d):
+            s0 = 0.0 + 1.0 * head[c]
+            for p in range(n_out):
+                s0 += w[p] * mt[p + 1, c]
+            res[r, c] = s0
 
 
 @nb.njit(parallel=True, **_JIT)
