@@ -7,8 +7,8 @@ live runtime (one row) and the vectorised evaluation (many rows) must compute th
 and actions bit for bit, and a BLAS matrix-vector product does not round like a row of a
 matrix-matrix product. Every row here is computed by one row function in a fixed order, whatever
 the batch; the batch entry points only spread rows over threads (the look-up takes a batch's rows
-in Z order, nearby beliefs one after the other, for the caches), and for one live row the columns
-of a big product (the window state) or the actions' searches (the look-up): no sum's order depends
+in Z order, nearby beliefs one after the other, for the caches), and for one live row the actions'
+searches (the look-up; its products stay on one thread, :func:`_dots`): no sum's order depends
 on how the work is spread. numpy's row sums and the filter's elementwise ``exp`` sit in between (they
 too do not depend on the batch); the window state's ``exp`` is glibc's, called inside its compiled pass
 (:func:`window_rows`; numpy's float64 ``exp`` is glibc's too where it has no AVX-512 path, as here:
@@ -234,23 +234,6 @@ def _logits_serial(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, ANN2
     _logits_rows(obs, ct, c2, out, tops, 0, obs.shape[0], resume)
 
 
-@nb.njit(parallel=True, **_JIT)
-def _dots_columns_parallel(obs, ct, out, width, resume):  # noqa: ANN001, ANN202
-    """:func:`_dots_rows` for every row, the columns spread over threads in blocks of ``width`` (a few rows)."""
-    n_out = ct.shape[1]
-    for b in nb.prange((n_out + width - 1) // width):
-        _dots_rows(obs, ct, out, 0, obs.shape[0], b * width, min(n_out, (b + 1) * width), resume)
-
-
-_SPLIT_COLUMNS = 1 << 16  # multiply-adds from which a few rows' columns are spread over threads, one block
-# each (benchmarks/filter_step.py; narrower blocks read ct in short strided runs and were slower: 256 columns of
-# 2000 took 541 us against 333 for 1000 with 2 threads, one row of 900 values). 1 << 18 until a projected history
-# map's newest share (56 x 2000, read from memory after the look-up) came below it: split, its live step (step,
-# state, look-up) took 161-181 against 195-243 us, five alternations
-_SPLIT_LOGITS = 1 << 18  # but the filter's live logits (300 x 500) stay one serial call: split, no faster
-_MIN_COLUMNS = 512  # and no block narrower than this, however many cores
-
-
 _MAX_BLOCK = 64  # rows a thread sums at once: each block of ct's columns is then read from cache by 16 tiles of rows,
 # and the block's rows (64 x 900 values: 460 kB) stay in the core's cache while ct's columns go by
 
@@ -263,11 +246,17 @@ def _row_block(n: int) -> int:
 
 
 def _dots(obs: np.ndarray, ct: np.ndarray, out: np.ndarray, resume: bool) -> None:
-    """``out (+)= obs @ ct`` (:func:`_dots_rows`), rows over threads in a batch, columns for a few big rows."""
+    """``out (+)= obs @ ct`` (:func:`_dots_rows`), rows over threads in a batch, a few rows on this thread.
+
+    A live row's products (the window state's newest share, then its prepared share) were spread
+    over both cores by columns until 2026-12-24; on one thread, in ``benchmarks/runtime_latency.py``
+    (three turns with the split, the same model), ``belief_runtime`` took 1.50-1.58 x its echo node
+    against 1.68-1.84 x (filter + look-up 309-394 against 348-575 us in the node): the cores that
+    waited for an image woke for the split slower than it saved, and back to back in one process
+    too the state took 81-90 against 92-99 us.
+    """
     if len(obs) > 8:
         _dots_parallel(obs, ct, out, _row_block(len(obs)), resume)
-    elif len(obs) * ct.size >= _SPLIT_COLUMNS:  # the live window state: both cores on its one row
-        _dots_columns_parallel(obs, ct, out, max(_MIN_COLUMNS, -(-ct.shape[1] // nb.get_num_threads())), resume)
     else:
         _dots_rows(obs, ct, out, 0, len(obs), 0, ct.shape[1], resume)
 
@@ -297,12 +286,8 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     tops = np.empty(len(obs))
     out = np.empty((len(obs), ct.shape[1]))
-    if len(obs) > 8 or len(obs) * ct.size < _SPLIT_LOGITS:  # one call: the filter's live step
-        run = _logits_parallel if len(obs) > 8 else _logits_serial
-        run(obs, ct, c2, out, tops, _row_block(len(obs)), False)
-    else:
-        _dots(obs, ct, out, False)
-        _less_top(out, c2, tops, 0, len(obs))
+    run = _logits_parallel if len(obs) > 8 else _logits_serial  # one call either way: the filter's live step
+    run(obs, ct, c2, out, tops, _row_block(len(obs)), False)
     return out
 
 
@@ -365,11 +350,11 @@ def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray,
     ``hh``: each row's squared norm (the window's stacked values, as numpy sums them). The exponent is
     formed less the row's largest ``obs @ ct - c2`` and plus it again with the norm term, as
     :mod:`ppsr_ros.states` did with numpy. With ``acc``, the sums continue from it (:func:`dots`:
-    ``obs`` and ``ct`` are then the values and rows not summed yet). A row alone (the live step: its
-    products over both cores when big) equals the same row in a batch (blocks of rows over threads,
-    each block's products, kernel values and embedding in one pass) bit for bit. One compiled call
-    instead of the logits, numpy's ``exp`` and the embedding apart: the kernel values are never
-    written out, and a batch's ``exp`` is spread over the threads.
+    ``obs`` and ``ct`` are then the values and rows not summed yet). A row alone (the live step, on this
+    thread) equals the same row in a batch (blocks of rows over threads, each block's products, kernel
+    values and embedding in one pass) bit for bit. One compiled call instead of the logits, numpy's
+    ``exp`` and the embedding apart: no temporaries of (rows, centres), and a batch's ``exp`` is
+    spread over the threads.
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64)
     mt = np.ascontiguousarray(mt, dtype=np.float64)

@@ -175,7 +175,7 @@ def _reference_dots(x: np.ndarray, ct: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (3, 45, 33), (1, 600, 1500), (2, 900, 301), (20, 37, 70),
                                                (4, 16, 16), (6, 50, 40), (23, 300, 517), (200, 9, 2000)])
 def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
-    """Serial, rows over threads and columns over threads (one big row), in vector tiles of rows x columns
+    """Serial (a few rows, one big row) and rows over threads, in vector tiles of rows x columns
     and the rows and columns left over: all the in-order sums, bit for bit; summing on from the sums over
     the first values gives the same bits as summing at once."""
     rng = np.random.default_rng(rows * 1000 + n_in)
@@ -201,7 +201,7 @@ def _reference_window(x: np.ndarray, ct: np.ndarray, c2: np.ndarray, h_scale: fl
 @pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (1, 70, 1000), (8, 30, 64), (9, 30, 64), (40, 45, 300),
                                                (3, 200, 400)])
 def test_window_rows_form_the_state_in_one_order_bit_for_bit(rows: int, n_in: int, n_out: int) -> None:
-    """The window state in one compiled pass (a row alone with its products over threads, a few rows
+    """The window state in one compiled pass (a row alone and a few rows
     serial, a batch in blocks over threads) equals the same roundings done one after the other, and
     summing on from the first values' sums (the live step's prepared share) gives the same bits."""
     rng = np.random.default_rng(rows * 7 + n_out)
