@@ -216,22 +216,22 @@ def _less_top(out, c2, tops, lo, hi):  # noqa: ANN001, ANN202
 
 
 @nb.njit(**_JIT)
-def _logits_rows(obs, ct, c2, out, tops, lo, hi, resume):  # noqa: ANN001, ANN202
+def _logits_rows(obs, ct, c2, out, tops, lo, hi):  # noqa: ANN001, ANN202
     """``out[r] = obs[r] @ ct - c2`` less its maximum ``tops[r]`` for rows ``lo..hi-1`` (:func:`_dots_rows`)."""
-    _dots_rows(obs, ct, out, lo, hi, 0, ct.shape[1], resume)
+    _dots_rows(obs, ct, out, lo, hi, 0, ct.shape[1], False)
     _less_top(out, c2, tops, lo, hi)
 
 
 @nb.njit(parallel=True, **_JIT)
-def _logits_parallel(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, ANN202
+def _logits_parallel(obs, ct, c2, out, tops, block):  # noqa: ANN001, ANN202
     n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
-        _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block), resume)
+        _logits_rows(obs, ct, c2, out, tops, b * block, min(n, (b + 1) * block))
 
 
 @nb.njit(**_JIT)
-def _logits_serial(obs, ct, c2, out, tops, block, resume):  # noqa: ANN001, ANN202
-    _logits_rows(obs, ct, c2, out, tops, 0, obs.shape[0], resume)
+def _logits_serial(obs, ct, c2, out, tops, block):  # noqa: ANN001, ANN202
+    _logits_rows(obs, ct, c2, out, tops, 0, obs.shape[0])
 
 
 _MAX_BLOCK = 64  # rows a thread sums at once: each block of ct's columns is then read from cache by 16 tiles of rows,
@@ -287,7 +287,7 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
     tops = np.empty(len(obs))
     out = np.empty((len(obs), ct.shape[1]))
     run = _logits_parallel if len(obs) > 8 else _logits_serial  # one call either way: the filter's live step
-    run(obs, ct, c2, out, tops, _row_block(len(obs)), False)
+    run(obs, ct, c2, out, tops, _row_block(len(obs)))
     return out
 
 
