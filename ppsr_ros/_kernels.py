@@ -531,7 +531,8 @@ def _gap(boxes, row, at, q):  # noqa: ANN001, ANN202
     Each coordinate's gap is the larger of ``lower - q`` and ``q - upper``, or 0 inside: the same value
     as branching on which side ``q`` lies (the other difference is then negative; an empty box's
     infinite corners give an infinite gap either way), without the branches, which the search could
-    not predict: 11.6 against 19.1 us a search of a batch, the same neighbours (2026-12-24).
+    not predict: a batch's search on one thread 11.6 against 13.9 us (the fastest of six, in one
+    process with the code before), the same neighbours (2026-12-24).
     """
     d = q.shape[0]
     g = 0.0
