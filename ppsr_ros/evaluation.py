@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ppsr_ros.learning import BeliefFilter, label_vectors
-from ppsr_ros.planning import Policy, Visits
+from ppsr_ros.planning import Policy, QCache, Visits
 from ppsr_ros.states import StateTracker
 from ppsr_ros.traces import Traces
 from ppsr_ros.worlds import get_world
@@ -122,6 +122,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
     cols = list(dims) if dims is not None else None
     visits = Visits() if policy is not None and policy.revisit != 'same' else None  # what each episode did where
+    cache = QCache()  # the values of states met before (a fifth of a noise-free room's): the same values
     clock = _StageClock(timings)
     for t in range(max_steps):
         rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
@@ -133,13 +134,13 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         elif kind == 'oracle':
             assert policy is not None
             actions, _ = policy.act(label_vectors(env.poses[rows], w.label_metric), seed=seed,
-                                    episodes=env.ids[rows], step=t, visits=visits)
+                                    episodes=env.ids[rows], step=t, visits=visits, cache=cache)
         else:
             assert policy is not None and tracker is not None
             x = tracker.states(rows)
             clock.lap('state')
             actions, _ = policy.act(x if cols is None else x[:, cols], seed=seed, episodes=env.ids[rows], step=t,
-                                    visits=visits)
+                                    visits=visits, cache=cache)
         if taken is not None:
             taken[rows, t] = actions
         clock.lap('decide')

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,8 +50,8 @@ from ppsr_ros import _kernels
 from ppsr_ros.errors import ModelError
 from sim_nodes.streams import counter_integers, counter_uniform, counter_word, stream_key
 
-__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'Transitions', 'Visits', 'check_radius', 'finite_nonnegative', 'noise_label',
-           'revisit_label', 'value_iteration']
+__all__ = ['LOOKUP', 'REVISITS', 'Policy', 'QCache', 'Transitions', 'Visits', 'check_radius', 'finite_nonnegative',
+           'noise_label', 'revisit_label', 'value_iteration']
 
 #: the look-up rule a policy's values were computed with; a stored policy from another rule is refused
 LOOKUP = 'knn-merged-repeats-index-ties'
@@ -61,6 +61,7 @@ EXPLORE_SALTS = (23_456, 34_567)
 REVISITS = ('same', 'next')
 
 FloatArray = NDArray[np.float64]
+_Searched = tuple[FloatArray, NDArray[np.intp]]  # a look-up's Q values and each row's first argmax
 
 
 @dataclass
@@ -206,6 +207,74 @@ class Visits:
             self._actions = np.concatenate([self._actions, np.empty_like(self._actions)], axis=1)
 
 
+class QCache:
+    """The allowed actions' Q values of the states a run has met before, by the states' bytes (float64).
+
+    A state met again (in a noise-free world an image, and so a window of them, repeats: a fifth of the
+    evaluation's 3.5 x 10^5 states of a 10,000-episode run were states met before) takes the values
+    its first search gave, which are the values a search gives it again: the look-up is a function of
+    the state's bits (:class:`_Lookup`). So results do not change, only the searches saved
+    (``hits``). One cache serves one policy's look-up (:meth:`Policy.act` refuses another's) and keeps at
+    most ``limit`` states (about 150 bytes each), then searches the new ones without keeping them.
+    """
+
+    def __init__(self, limit: int = 1 << 20) -> None:
+        self.limit = int(limit)
+        self.hits = 0
+        self._at: dict[bytes, int] = {}
+        self._q = np.empty((0, 0))
+        self._best = np.empty(0, np.intp)
+        self._owner: object = None
+
+    def q_values(self, owner: object, beliefs: FloatArray, search: Callable[[FloatArray], _Searched]) -> _Searched:
+        """``search(beliefs)``'s Q values and argmax, searching only the rows not met before (each once)."""
+        if self._owner is None:
+            self._owner = owner
+        elif self._owner is not owner:
+            raise ValueError("this QCache holds another policy's values")
+        rows = np.ascontiguousarray(np.atleast_2d(beliefs), np.float64)
+        if rows.ndim != 2 or not rows.size:
+            return search(rows)  # no rows, or refused there with its message
+        keys = rows.view(np.dtype((np.void, rows.shape[1] * 8))).ravel().tolist()
+        at = np.array([self._at.get(key, -1) for key in keys], np.intp)
+        miss = np.flatnonzero(at < 0)
+        hit = np.flatnonzero(at >= 0)
+        self.hits += len(hit)
+        if not len(miss):
+            return self._q[at], self._best[at]
+        new: dict[bytes, int] = {}  # the states not met before, each once, in the order of their first rows
+        first: list[int] = []
+        slot = np.empty(len(miss), np.intp)
+        for n, i in enumerate(miss.tolist()):
+            j = new.get(keys[i])
+            if j is None:
+                j = new[keys[i]] = len(first)
+                first.append(i)
+            slot[n] = j
+        q_new, best_new = search(rows[first])
+        base = len(self._at)
+        keep = min(len(new), max(self.limit - base, 0))
+        if keep:
+            self._grow(base + keep, q_new.shape[1])
+            self._q[base:base + keep] = q_new[:keep]
+            self._best[base:base + keep] = best_new[:keep]
+            self._at.update(zip(list(new)[:keep], range(base, base + keep), strict=True))
+        q = np.empty((len(rows), q_new.shape[1]))
+        best = np.empty(len(rows), np.intp)
+        q[hit], best[hit] = self._q[at[hit]], self._best[at[hit]]
+        q[miss], best[miss] = q_new[slot], best_new[slot]
+        return q, best
+
+    def _grow(self, n: int, width: int) -> None:
+        if n > len(self._best):
+            size = max(n, 2 * len(self._best), 1024)
+            q = np.empty((size, width))
+            best = np.empty(size, np.intp)
+            if len(self._best):
+                q[:len(self._best)], best[:len(self._best)] = self._q, self._best
+            self._q, self._best = q, best
+
+
 class _Lookup:
     """The k-NN look-up of one policy over every action's distinct belief points.
 
@@ -307,7 +376,8 @@ class Policy:
         return self._q(beliefs, 'all')[0]
 
     def act(self, beliefs: FloatArray, *, seed: int = 0, episodes: NDArray[np.integer] | None = None,
-            step: int = 0, visits: Visits | None = None) -> tuple[NDArray[np.int64], FloatArray]:
+            step: int = 0, visits: Visits | None = None, cache: QCache | None = None
+            ) -> tuple[NDArray[np.int64], FloatArray]:
         """The actions among the allowed ones, and their values.
 
         Greedy (the first of equal values), except that with ``episodes`` given and ``explore`` > 0 each
@@ -316,8 +386,13 @@ class Policy:
         (one row, the run's episode count) and the evaluation (its episode ids) draw alike. With
         ``revisit='next'``, ``episodes`` and ``visits`` given, a row at a state its episode has been in
         (within ``revisit_radius``) takes the best allowed action not yet taken there instead (:class:`Visits`).
+        With ``cache``, a state met before takes its values from there instead of a search (:class:`QCache`:
+        the same values).
         """
-        q, best = self._q(beliefs, 'allowed')
+        if cache is None:
+            q, best = self._q(beliefs, 'allowed')
+        else:
+            q, best = cache.q_values(self._lookup('allowed')[0], beliefs, lambda rows: self._q(rows, 'allowed'))
         ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
         remember = visits is not None and ids is not None and self.revisit == 'next'
         if len(q) == 1 and (ids is None or len(ids) == 1):

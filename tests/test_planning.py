@@ -15,7 +15,7 @@ import pytest
 from ppsr_ros.errors import ModelError
 from ppsr_ros.evaluation import evaluate_agent, reward_fn, simulate_traces
 from ppsr_ros.model import load_model
-from ppsr_ros.planning import Policy, Transitions, Visits, noise_label, revisit_label, value_iteration
+from ppsr_ros.planning import Policy, QCache, Transitions, Visits, noise_label, revisit_label, value_iteration
 from ppsr_ros.protocols import oracle_experience, plan
 
 GAMMA = 0.9
@@ -46,6 +46,72 @@ def test_value_iteration_matches_the_exact_values_of_a_chain() -> None:
     actions, values = policy.act(np.arange(10, dtype=float)[:, None])
     assert (actions == 1).all() and np.allclose(values, exact_right, atol=1e-6)
 
+
+
+def test_a_q_cache_returns_the_searched_values_and_searches_each_new_state_once() -> None:
+    """States met before (in this batch or an earlier one) are not searched again, and every row gets what
+    its own search gives; past ``limit`` new states are searched and not kept; another owner is refused."""
+    weights = np.array([[1.0, -2.0, 0.5], [0.25, 3.0, -1.0]])
+    searched: list[np.ndarray] = []
+
+    def values(rows: np.ndarray) -> np.ndarray:  # row by row, elementwise (a BLAS product rounds by batch)
+        return rows[:, :1] * weights[0] + rows[:, 1:] * weights[1]
+
+    def search(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        searched.append(rows.copy())
+        q = values(rows)
+        return q, q.argmax(1)
+
+    rng = np.random.default_rng(0)
+    pool = rng.normal(size=(30, 2))
+    pool[1] = -0.0 * pool[1]  # -0.0 and 0.0 are other bytes: another state, and correctly its own values
+    pool[2] = 0.0
+    cache = QCache(limit=25)
+    owner = object()
+    met: set[bytes] = set()
+    for _ in range(12):
+        rows = pool[rng.integers(0, len(pool), size=int(rng.integers(1, 20)))]
+        searched.clear()
+        q, best = cache.q_values(owner, rows, search)
+        assert np.array_equal(q, values(rows)) and np.array_equal(best, values(rows).argmax(1))
+        asked = np.concatenate(searched) if searched else np.empty((0, 2))
+        assert len({r.tobytes() for r in asked}) == len(asked)  # each new state once
+        kept = {r.tobytes() for r in rows if r.tobytes() in met}
+        assert not kept & {r.tobytes() for r in asked}  # none met (and kept) before
+        for r in asked:
+            if len(met) < 25:
+                met.add(r.tobytes())
+    assert len(met) == 25 and cache.hits > 0
+    with pytest.raises(ValueError, match='another policy'):
+        cache.q_values(object(), pool[:2], search)
+
+
+def test_an_evaluation_takes_the_same_actions_with_its_q_cache_as_without(small_room_model: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """The evaluation's cache of states met before (a noise-free room repeats images) changes no action."""
+    import ppsr_ros.evaluation as evaluation
+
+    model = load_model(small_room_model)
+    made: list[QCache] = []
+
+    class Counted(QCache):
+        def __init__(self) -> None:
+            super().__init__()
+            made.append(self)
+
+    class Searched:  # every state searched, as without a cache
+        def q_values(self, owner, beliefs, search):  # noqa: ANN001, ANN201, ARG002
+            return search(beliefs)
+
+    common = dict(world='room', layout='paper', episodes=60, seed=3, max_steps=40, record_actions=True)
+    runs = []
+    for cache in (Counted, Searched):
+        monkeypatch.setattr(evaluation, 'QCache', cache)
+        runs.append(evaluate_agent('belief', policy=model.policy().with_explore(0.1), tracker=model.make_tracker(),
+                                   **common))
+    (with_cache, acts_a), (without, acts_b) = runs
+    assert made[0].hits > 0, 'no state met twice: the comparison tests nothing'
+    assert np.array_equal(acts_a, acts_b) and np.array_equal(with_cache.steps, without.steps)
 
 def test_repeated_points_count_with_their_multiplicity() -> None:
     """300 transitions from one point (as from the average initial state) are one neighbour whose
