@@ -80,6 +80,15 @@ def test_nearest_points_are_exact_for_any_points_ties_and_k(data: st.DataObject)
         for a in range(n_actions):
             want = _reference_neighbours(points, actions, q, a, k)
             assert np.array_equal(nn[i, a], np.concatenate([want, np.full(k - len(want), n)])), (i, a)
+    # a batch (its rows in Z order, over threads past 16 rows) gives each row the values it has searched
+    # alone, at every magnitude (subnormal distances too)
+    values = rng.normal(size=n)
+    kk = np.minimum(np.array(sizes, float), k)
+    rows = np.vstack([queries, queries + rng.normal(0, 1e-3, queries.shape) * unit])  # 32 rows: the threaded path
+    args = (index, np.ones(n), kk, np.arange(n_actions), k, values)
+    batch, _ = _kernels.q_values(*args, rows, np.ones(dim), 1e300)
+    alone = np.vstack([_kernels.q_values(*args, rows[i:i + 1], np.ones(dim), 1e300)[0] for i in range(len(rows))])
+    assert np.array_equal(batch, alone)
 
 
 def test_symmetric_ties_go_to_the_lower_index() -> None:
