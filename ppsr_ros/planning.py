@@ -210,12 +210,13 @@ class Visits:
 class QCache:
     """The allowed actions' Q values of the states a run has met before, by the states' bytes (float64).
 
-    A state met again (in a noise-free world an image, and so a window of them, repeats: a fifth of the
-    evaluation's 3.5 x 10^5 states of a 10,000-episode run were states met before) takes the values
-    its first search gave, which are the values a search gives it again: the look-up is a function of
-    the state's bits (:class:`_Lookup`). So results do not change, only the searches saved
-    (``hits``). One cache serves one policy's look-up (:meth:`Policy.act` refuses another's) and keeps at
-    most ``limit`` states (about 150 bytes each), then searches the new ones without keeping them.
+    A state met again (in a noise-free world an image, and so a window of them, repeats: of the 349,768
+    states of a 10,000-episode room evaluation, 58,288 had been met in an earlier step and 13,155 more
+    repeated one of the same step) takes the values its first search gave, which are the values a search
+    gives it again: the look-up is a function of the state's bits (:class:`_Lookup`). So results do not
+    change, only the searches saved (``hits``: rows met in an earlier call; a call's repeats are searched
+    once). One cache serves one policy's look-up (:meth:`Policy.act` refuses another's) and keeps at most
+    ``limit`` states (about 150 bytes each), then searches the new ones without keeping them.
     """
 
     def __init__(self, limit: int = 1 << 20) -> None:
