@@ -216,12 +216,20 @@ class QCache:
     gives it again: the look-up is a function of the state's bits (:class:`_Lookup`). So results do not
     change, only the searches saved (``hits``: rows met in an earlier call; a call's repeats are searched
     once). One cache serves one policy's look-up (:meth:`Policy.act` refuses another's) and keeps at most
-    ``limit`` states (about 150 bytes each), then searches the new ones without keeping them.
+    ``limit`` states (about 150 bytes each), then searches the new ones without keeping them. Where states
+    do not repeat (noisy observations, the true pose) it costs without saving: once ``probe`` rows have
+    been asked for and under 1 % of them were saved, it stops (every row searched, nothing more kept; the
+    pen's 10,000 episodes, no repeats: deciding 0.91-0.98 s against 0.83-0.87 without a cache before this
+    rule, 1.10-1.26 against 1.04-1.34 with it, four turns each).
     """
 
-    def __init__(self, limit: int = 1 << 20) -> None:
+    def __init__(self, limit: int = 1 << 20, probe: int = 20_000) -> None:
         self.limit = int(limit)
+        self.probe = int(probe)
         self.hits = 0
+        self.asked = 0  # rows asked for while it was on
+        self.saved = 0  # of them, rows not searched (met in an earlier call, or repeating one of their call)
+        self.on = True
         self._at: dict[bytes, int] = {}
         self._q = np.empty((0, 0))
         self._best = np.empty(0, np.intp)
@@ -234,14 +242,16 @@ class QCache:
         elif self._owner is not owner:
             raise ValueError("this QCache holds another policy's values")
         rows = np.ascontiguousarray(np.atleast_2d(beliefs), np.float64)
-        if rows.ndim != 2 or not rows.size:
-            return search(rows)  # no rows, or refused there with its message
+        if not self.on or rows.ndim != 2 or not rows.size:
+            return search(rows)  # off, no rows, or refused there with its message
         keys = rows.view(np.dtype((np.void, rows.shape[1] * 8))).ravel().tolist()
         at = np.array([self._at.get(key, -1) for key in keys], np.intp)
         miss = np.flatnonzero(at < 0)
         hit = np.flatnonzero(at >= 0)
         self.hits += len(hit)
         if not len(miss):
+            self.asked += len(rows)
+            self.saved += len(rows)
             return self._q[at], self._best[at]
         new: dict[bytes, int] = {}  # the states not met before, each once, in the order of their first rows
         first: list[int] = []
@@ -253,6 +263,10 @@ class QCache:
                 first.append(i)
             slot[n] = j
         q_new, best_new = search(rows[first])
+        self.asked += len(rows)
+        self.saved += len(rows) - len(first)
+        if self.asked >= self.probe and self.saved < 0.01 * self.asked:
+            self.on = False
         base = len(self._at)
         keep = min(len(new), max(self.limit - base, 0))
         if keep:

@@ -81,9 +81,17 @@ def test_a_q_cache_returns_the_searched_values_and_searches_each_new_state_once(
         for r in asked:
             if len(met) < 25:
                 met.add(r.tobytes())
-    assert len(met) == 25 and cache.hits > 0
+    assert len(met) == 25 and cache.hits > 0 and cache.on
     with pytest.raises(ValueError, match='another policy'):
         cache.q_values(object(), pool[:2], search)
+    # states that never repeat: once 50 rows were asked for and none saved, it searches every row, keeps none
+    once = QCache(probe=50)
+    fresh = rng.normal(size=(90, 2))
+    for part in (fresh[:30], fresh[30:60], fresh[:30]):
+        searched.clear()
+        q, _ = once.q_values(owner, part, search)
+        assert np.array_equal(q, values(part)) and len(np.concatenate(searched)) == len(part)
+    assert not once.on and once.hits == 0
 
 
 def test_an_evaluation_takes_the_same_actions_with_its_q_cache_as_without(small_room_model: Path,
