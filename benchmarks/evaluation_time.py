@@ -36,6 +36,7 @@ from _common import bench_model, write  # noqa: E402
 from ppsr_ros import _kernels  # noqa: E402
 from ppsr_ros.evaluation import evaluate_agent  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
+from ppsr_ros.planning import QCache  # noqa: E402
 
 FLOOR_WHAT = 'the same episodes with the random agent (simulation and rendering only)'
 
@@ -57,9 +58,10 @@ def main() -> None:
     runs, floors, all_stages = [], [], []
     for _ in range(repeats):
         stages: dict[str, float] = {}
+        cache = QCache()
         t = time.perf_counter()
         stats, taken = evaluate_agent('belief', policy=model.policy(), tracker=model.make_tracker(), timings=stages,
-                                      record_actions=True, **common)
+                                      record_actions=True, cache=cache, **common)
         runs.append(time.perf_counter() - t)
         all_stages.append(stages)
         t = time.perf_counter()
@@ -72,6 +74,7 @@ def main() -> None:
         'figure': f'closed-loop evaluation, {episodes} episodes of one P-PSR agent (state {model.state_kind}, '
                   f'{len(model.policy().actions)} belief points, cap {args.max_steps} steps)',
         'unit': 's', 'median': agent_s, 'spread': [min(runs), max(runs)], 'runs': runs, 'agent_steps': steps,
+        'look_ups_recalled': cache.hits,  # states met in an earlier step: their values taken, not searched
         'floor': floor_s, 'floor_what': FLOOR_WHAT,
         'ratio_to_floor': agent_s / floor_s, 'target': '<= 30 s for 10,000 episodes',
         'command': 'python benchmarks/evaluation_time.py',

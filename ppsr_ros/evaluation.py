@@ -82,7 +82,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
                    policy: Policy | None = None, filt: BeliefFilter | None = None,
                    tracker: StateTracker | None = None, dims: Sequence[int] | None = None,
                    record_actions: bool = False, starts: FloatArray | None = None, noise: float | None = None,
-                   timings: dict[str, float] | None = None, first_id: int = 0
+                   timings: dict[str, float] | None = None, first_id: int = 0, cache: QCache | None = None
                    ) -> tuple[EpisodeStats, NDArray[np.int64] | None]:
     """Run one agent in the closed loop.
 
@@ -98,6 +98,8 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
         first_id: the id of the first episode: episode ``i``'s sensor noise and random actions are
             functions of the seed and its id alone (:mod:`sim_nodes.streams`), so a share of the starts
             run elsewhere with their ids (:func:`evaluate_sharded`) has the outcomes they have here.
+        cache: the Q values of the states met before (:class:`ppsr_ros.planning.QCache`: the same values,
+            fewer searches); a new one when omitted. Given, its ``hits`` count the look-ups it saved.
 
     The start poses come from ``seed`` alone, so every agent starts from the same poses. The goal is
     judged with the paper's reward function (the goal test is the same under every scheme).
@@ -122,7 +124,8 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
     cols = list(dims) if dims is not None else None
     visits = Visits() if policy is not None and policy.revisit != 'same' else None  # what each episode did where
-    cache = QCache()  # the values of states met before (a sixth of a noise-free room's): the same values
+    if cache is None:
+        cache = QCache()  # the values of states met before (a sixth of a noise-free room's): the same values
     clock = _StageClock(timings)
     for t in range(max_steps):
         rows = np.flatnonzero(~done)  # finished episodes are no longer simulated, filtered or planned
