@@ -113,6 +113,24 @@ def test_an_evaluation_takes_the_same_actions_with_its_q_cache_as_without(small_
     assert np.array_equal(acts_a, acts_b) and np.array_equal(with_cache.steps, without.steps)
 
 
+def test_repeated_points_count_with_their_multiplicity() -> None:
+    """300 transitions from one point (as from the average initial state) are one neighbour whose
+    value is the mean over all of them, not over whichever ten a search happens to return first."""
+    rewards = np.random.default_rng(0).normal(size=300) * 10.0
+    far = np.stack([10.0 + np.arange(40), np.zeros(40)], axis=1)  # (10, 0), (11, 0), ... reward 1000
+    states = np.vstack([np.zeros((300, 2)), far])
+    exp = Transitions(states, np.zeros(340, np.int64), np.r_[rewards, np.full(40, 1000.0)], states.copy(),
+                      np.ones(340, bool))
+    policy = value_iteration(exp, n_actions=1, neighbours=10, gamma=0.5)
+    # scaled distances keep their order along the x axis (y has no spread)
+    assert policy.q_values(np.zeros((1, 2)))[0, 0] == pytest.approx(rewards.mean(), abs=1e-9)
+    assert policy.q_values(np.array([[30.0, 0.0]]))[0, 0] == pytest.approx(1000.0)
+    # at x = 6.2 the three points 10..12 are nearer than the origin: 3 far neighbours, then the
+    # repeated point fills the remaining 7 of the 10
+    q = policy.q_values(np.array([[6.2, 0.0]]))[0, 0]
+    assert q == pytest.approx((3 * 1000.0 + 7 * rewards.mean()) / 10.0)
+
+
 def test_single_and_batch_look_ups_agree_exactly() -> None:
     """The runtime asks about one belief at a time (the serial kernel), the evaluation about
     thousands (the parallel one): the same Q values, bit for bit."""
