@@ -292,27 +292,25 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(**_JIT)
-def _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi):  # noqa: ANN001, ANN202
+def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001, ANN202
     """``res[r] = [1, exp(out[r] - c2 - top + (top - hh[r] h_scale))] @ mt`` rows ``lo..hi-1``, from the sums ``out``.
 
-    ``top`` is the row's largest ``out[r] - c2`` (:func:`_less_top`, whose writes it makes); the kernel
-    values are written over ``out[r]``, then summed into the row's state after the constant feature's
-    row of ``mt``, feature after feature (the roundings of the logits less their maximum, the norm term
-    added, numpy's ``exp`` -- glibc's, which numba calls too -- and :func:`_dots_scalar`'s order of
-    additions). Four of the state's coordinates are summed at once in registers, the rest one by one
-    (each coordinate's sum is its own: the same additions in the same order either way).
+    ``top`` is the row's largest ``out[r] - c2``, left in ``tops[r]`` (:func:`_less_top` forms the
+    logits less it in ``out``); the kernel values are written over ``out[r]``, then summed into the
+    row's state after the constant feature's row of ``mt``, feature after feature (the roundings of
+    the logits less their maximum, the norm term added, numpy's ``exp`` -- glibc's, which numba calls
+    too -- and :func:`_dots_scalar`'s order of additions). Four of the state's coordinates are summed at
+    once in registers, the rest one by one (each coordinate's sum is its own: the same additions in the
+    same order either way).
     """
+    _less_top(out, c2, tops, lo, hi)
     n_out = out.shape[1]
     d = mt.shape[1]
     for r in range(lo, hi):
         w = out[r]
-        top = -np.inf
-        for j in range(n_out):
-            w[j] -= c2[j]
-            top = max(top, w[j])
-        term = top - hh[r] * h_scale
+        term = tops[r] - hh[r] * h_scale
         for p in range(n_out):
-            w[p] = math.exp((w[p] - top) + term)
+            w[p] = math.exp(w[p] + term)
         head = mt[0]
         j = 0
         while j + 4 <= d:
@@ -335,12 +333,12 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi):  # noqa: ANN001, ANN20
 
 
 @nb.njit(parallel=True, **_JIT)
-def _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, block, resume):  # noqa: ANN001, ANN202
+def _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, tops, block, resume):  # noqa: ANN001, ANN202
     n = obs.shape[0]
     for b in nb.prange((n + block - 1) // block):
         lo, hi = b * block, min(n, (b + 1) * block)
         _dots_rows(obs, ct, out, lo, hi, 0, ct.shape[1], resume)
-        _kernel_embed(out, c2, hh, h_scale, mt, res, lo, hi)
+        _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi)
 
 
 def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray, h_scale: float, mt: np.ndarray,
@@ -363,12 +361,13 @@ def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray,
     n = len(obs)
     out = np.empty((n, ct.shape[1])) if acc is None else np.array(acc, dtype=np.float64, order='C')
     res = np.empty((n, mt.shape[1]))
+    tops = np.empty(n)
     hh = np.ascontiguousarray(hh, dtype=np.float64)
     if n > 8:
-        _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, _row_block(n), acc is not None)
+        _window_parallel(obs, ct, c2, hh, h_scale, mt, out, res, tops, _row_block(n), acc is not None)
     else:
         _dots(obs, ct, out, acc is not None)
-        _kernel_embed(out, c2, hh, h_scale, mt, res, 0, n)
+        _kernel_embed(out, c2, hh, h_scale, mt, res, tops, 0, n)
     return res
 
 

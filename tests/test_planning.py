@@ -99,8 +99,6 @@ def test_an_evaluation_takes_the_same_actions_with_its_q_cache_as_without(small_
     model = load_model(small_room_model)
 
     class Searched:  # every state searched, as without a cache
-        hits = 0
-
         def q_values(self, owner, beliefs, search):  # noqa: ANN001, ANN201, ARG002
             return search(beliefs)
 
