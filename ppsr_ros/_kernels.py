@@ -10,8 +10,9 @@ the batch; the batch entry points only spread rows over threads (the look-up tak
 in Z order, nearby beliefs one after the other, for the caches), and for one live row the actions'
 searches (the look-up; its products stay on one thread, :func:`_dots`): no sum's order depends
 on how the work is spread. numpy's row sums and the filter's elementwise ``exp`` sit in between (they
-too do not depend on the batch); the window state's ``exp`` is glibc's, called inside its compiled pass
-(:func:`window_rows`; numpy's float64 ``exp`` is glibc's too where it has no AVX-512 path, as here:
+too do not depend on the batch); the window state's ``exp`` is glibc's, formed inline in its compiled pass
+(:func:`_exp`, :func:`window_rows`: the same bits as glibc's own on a machine with FMA and AVX2, and the
+same on any machine; numpy's float64 ``exp`` is glibc's too where it has no AVX-512 path, as here:
 the same bits on 10^7 values). The big products of a batch (the window state's 2000 history kernels over 900
 values, the filter's logits) are summed in tiles of 4 rows x 16 columns (8 without AVX-512) held in
 vector registers, written in LLVM IR (:func:`_tile_sums`), each entry's additions in the same order
@@ -34,6 +35,8 @@ No ``fastmath``: results must not depend on how LLVM reassociates sums.
 
 from __future__ import annotations
 
+import decimal
+import fractions
 import math
 
 import numba as nb
@@ -291,6 +294,91 @@ def logits(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray) -> np.ndarray:
     return out
 
 
+# -- exp, as glibc forms it -------------------------------------------------------------------------
+def _exp_table() -> np.ndarray:
+    """glibc's table for ``exp`` (``__exp_data.tab``, 128 entries of 2 words): for k in 0..127, the bits of
+    ``t_k`` and of ``h_k`` less ``k << 45``, with ``h_k`` = 2^(k/128) rounded to a double and ``t_k`` = (2^(k/128)
+    - h_k) / h_k rounded, 2^(k/128) taken to 60 digits. Built here rather than copied: on glibc 2.36 it
+    equals the library's table word for word."""
+    words = []
+    with decimal.localcontext(decimal.Context(prec=60)):
+        ln2 = decimal.Decimal(2).ln()
+        for k in range(128):
+            exact = fractions.Fraction((ln2 * k / 128).exp())
+            head = float(exact)
+            words += [_bits(float((exact - fractions.Fraction(head)) / fractions.Fraction(head))),
+                      (_bits(head) - (k << 45)) % 2 ** 64]
+    return np.array(words, dtype=np.uint64)
+
+
+def _bits(x: float) -> int:
+    return int(np.float64(x).view(np.uint64))
+
+
+_EXP_TAB = _exp_table()
+_INV_LN2_N = float.fromhex('0x1.71547652b82fep+7')  # 128 / ln 2
+_NEG_LN2_HI_N, _NEG_LN2_LO_N = float.fromhex('-0x1.62e42fefa0000p-8'), float.fromhex('-0x1.cf79abc9e3b3ap-47')
+_EXP_C2, _EXP_C3 = float.fromhex('0x1.ffffffffffdbdp-2'), float.fromhex('0x1.555555555543cp-3')
+_EXP_C4, _EXP_C5 = float.fromhex('0x1.55555cf172b91p-5'), float.fromhex('0x1.1111167a4d017p-7')
+_EXP_SHIFT = float.fromhex('0x1.8p52')
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # noqa: ANN001, ANN202, ARG001
+    """``a * b + c`` rounded once (``llvm.fma``: the instruction where the machine has one, else libm's ``fma``)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        f64 = ir.DoubleType()
+        fn = builder.module.declare_intrinsic('llvm.fma', [f64], ir.FunctionType(f64, [f64, f64, f64]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+def _bitcast(to: ir.Type):  # noqa: ANN202
+    return lambda context, builder, signature, args: builder.bitcast(args[0], to)  # noqa: ARG005
+
+
+@intrinsic
+def _as_bits(typingctx, x):  # noqa: ANN001, ANN202, ARG001
+    """The bits of a double."""
+    return types.uint64(types.float64), _bitcast(ir.IntType(64))
+
+
+@intrinsic
+def _as_double(typingctx, x):  # noqa: ANN001, ANN202, ARG001
+    """The double of these bits."""
+    return types.float64(types.uint64), _bitcast(ir.DoubleType())
+
+
+@nb.njit(**_JIT)
+def _exp(x):  # noqa: ANN001, ANN202
+    """``exp(x)`` bit for bit as glibc's (2.28 and later: ``sysdeps/ieee754/dbl-64/e_exp.c``) forms it where the
+    machine has FMA and AVX2 (its ``__exp_fma``, which glibc picks on such machines), inline.
+
+    The same operations in the same order, each product fused with its sum where that build fuses it
+    (read from its machine code), so the same roundings; ``x`` outside 2^-54 <= |x| < 512 goes to glibc's
+    own (its special cases: underflow, overflow, tiny, not a number). A call to glibc's cost the window
+    state 5 ns a kernel value: 2000 of them, about 10 us a state. Why not numpy's ``exp``: on a
+    machine with AVX-512 it has a vector path of its own that rounds otherwise. Being the package's own,
+    the states no longer depend on which ``exp`` a machine's library picks.
+    """
+    top = (_as_bits(x) >> np.uint64(52)) & np.uint64(0x7FF)
+    if top - np.uint64(969) >= np.uint64(63):  # |x| < 2^-54 or >= 512 (unsigned: both in one test)
+        return math.exp(x)
+    kd = _fma(x, _INV_LN2_N, _EXP_SHIFT)  # x = k ln2/128 + r, |r| <= ln2/256
+    ki = _as_bits(kd)
+    kd -= _EXP_SHIFT
+    r = _fma(kd, _NEG_LN2_LO_N, _fma(kd, _NEG_LN2_HI_N, x))
+    i = (ki & np.uint64(127)) << np.uint64(1)
+    tail = _as_double(_EXP_TAB[i])
+    scale = _as_double(_EXP_TAB[i + np.uint64(1)] + (ki << np.uint64(45)))  # 2^(k/128) ~ scale (1 + tail)
+    r2 = r * r
+    tmp = _fma(r2 * r2, _fma(r, _EXP_C5, _EXP_C4), _fma(r2, _fma(r, _EXP_C3, _EXP_C2), r + tail))
+    return _fma(scale, tmp, scale)
+
+
 @nb.njit(**_JIT)
 def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001, ANN202
     """``res[r] = [1, exp(out[r] - c2 - top + (top - hh[r] h_scale))] @ mt`` rows ``lo..hi-1``, from the sums ``out``.
@@ -298,8 +386,8 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001,
     ``top`` is the row's largest ``out[r] - c2``, left in ``tops[r]`` (:func:`_less_top` forms the
     logits less it in ``out``); the kernel values are written over ``out[r]``, then summed into the
     row's state after the constant feature's row of ``mt``, feature after feature (the roundings of
-    the logits less their maximum, the norm term added, numpy's ``exp`` -- glibc's, which numba calls
-    too -- and :func:`_dots_scalar`'s order of additions). Four of the state's coordinates are summed at
+    the logits less their maximum, the norm term added, glibc's ``exp`` (:func:`_exp`; numpy's here) and
+    :func:`_dots_scalar`'s order of additions). Four of the state's coordinates are summed at
     once in registers, the rest one by one (each coordinate's sum is its own: the same additions in the
     same order either way).
     """
@@ -310,7 +398,7 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001,
         w = out[r]
         term = tops[r] - hh[r] * h_scale
         for p in range(n_out):
-            w[p] = math.exp(w[p] + term)
+            w[p] = _exp(w[p] + term)
         head = mt[0]
         j = 0
         while j + 4 <= d:

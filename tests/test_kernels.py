@@ -4,10 +4,15 @@ and batch paths bit for bit."""
 
 from __future__ import annotations
 
+import math
+import platform
+
+import numba as nb
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba.core.codegen import get_host_cpu_features
 
 from ppsr_ros import _kernels
 from ppsr_ros.learning import BeliefFilter
@@ -227,3 +232,42 @@ def test_window_rows_form_the_state_in_one_order_bit_for_bit(rows: int, n_in: in
                                                        _kernels.dots(x[:, :m], ct[:m])), want)
     with pytest.raises(ValueError, match=f'need {n_out + 1} rows'):
         _kernels.window_rows(x, ct, c2, hh, 0.3, mt[1:])
+
+
+@nb.njit(cache=False)
+def _exp_each(x, out):  # noqa: ANN001, ANN202
+    for p in range(x.shape[0]):
+        out[p] = _kernels._exp(x[p])
+
+
+@nb.njit(cache=False)
+def _libm_exp_each(x, out):  # noqa: ANN001, ANN202  numba's math.exp is a call to the C library's exp
+    for p in range(x.shape[0]):
+        out[p] = math.exp(x[p])
+
+
+def _glibc_with_fma() -> bool:
+    features = get_host_cpu_features()
+    return platform.libc_ver()[0] == 'glibc' and '+fma' in features and '+avx2' in features
+
+
+@pytest.mark.skipif(not _glibc_with_fma(), reason="the reference: glibc's exp on a machine with FMA and AVX2")
+def test_exp_is_glibcs_bit_for_bit() -> None:
+    """The window state's inline exp against the C library's (glibc picks its FMA build on such a machine):
+    the same bits on logits as the states form them, on the whole range, on raw bit patterns and at the
+    edges (where it hands over to glibc, underflow into the subnormals, overflow, infinities, NaN)."""
+    rng = np.random.default_rng(11)
+    n = 400_000
+    edges = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 2.0 ** -54, -(2.0 ** -54), np.nextafter(2.0 ** -54, 0),
+                      512.0, -512.0, np.nextafter(512.0, 0), np.nextafter(-512.0, 0), -708.39, -708.4, -745.13,
+                      -745.14, 709.78, 709.79, 5e-324, -1e-300, 1e-20, np.log(2.0) / 256, -np.log(2.0) / 256])
+    parts = [edges, -rng.exponential(30.0, n), rng.uniform(-1100.0, 1100.0, n),
+             -rng.exponential(1e-3, n) * rng.choice([1.0, 1e-8, 1e-15], n), rng.normal(0.0, 5.0, n),
+             rng.integers(0, 2 ** 64, n, dtype=np.uint64).view(np.float64),
+             np.arange(-4096, 4096) * (np.log(2.0) / 256)]  # the ends of the table's intervals
+    x = np.concatenate(parts)
+    got, want = np.empty_like(x), np.empty_like(x)
+    _exp_each(x, got)
+    _libm_exp_each(x, want)
+    same = (got.view(np.uint64) == want.view(np.uint64)) | (np.isnan(got) & np.isnan(want))
+    assert same.all(), f'{(~same).sum()} values differ, first x = {x[~same][:3].tolist()}'
