@@ -48,7 +48,7 @@ from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
 __all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
-           'neighbours', 'q_values', 'window_rows']
+           'neighbours', 'q_values', 'window_one', 'window_rows']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -456,6 +456,103 @@ def window_rows(obs: np.ndarray, ct: np.ndarray, c2: np.ndarray, hh: np.ndarray,
     else:
         _dots(obs, ct, out, acc is not None)
         _kernel_embed(out, c2, hh, h_scale, mt, res, tops, 0, n)
+    return res
+
+
+@nb.njit(**_JIT)
+def _pairwise_block(a, lo, n):  # noqa: ANN001, ANN202
+    """numpy's sum of at most 128 contiguous doubles: eight accumulators, then the rest in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = lo + 8
+    end = lo + n - n % 8
+    while i < end:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@nb.njit(**_JIT)
+def _pairwise_sum(a, lo, n):  # noqa: ANN001, ANN202
+    """``a[lo:lo+n].sum()`` as numpy sums a contiguous float64 array (``pairwise_sum`` in numpy's
+    ``loops_utils.h.src``): blocks of at most 128 by :func:`_pairwise_block`, longer runs cut in halves at a
+    multiple of 8 and the halves' sums added; the same bits as numpy 2.4 on every size tried, 1-D and along
+    the rows of a matrix. The halves are walked with a stack, not by recursion (a recursive function loaded
+    from numba's cache crashed)."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    los, ns, stage = np.empty(64, np.intp), np.empty(64, np.intp), np.zeros(64, np.intp)
+    sums = np.empty(64)
+    top, held = 0, 0
+    los[0], ns[0] = lo, n
+    while top >= 0:
+        m = ns[top]
+        if m <= 128:
+            sums[held] = _pairwise_block(a, los[top], m)
+            held += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[top] == 2:  # both halves summed: their sums are the last two held
+            held -= 1
+            sums[held - 1] = sums[held - 1] + sums[held]
+            top -= 1
+            continue
+        first = stage[top] == 0
+        stage[top] += 1
+        los[top + 1] = los[top] if first else los[top] + half
+        ns[top + 1] = half if first else m - half
+        stage[top + 1] = 0
+        top += 1
+    return sums[0]
+
+
+@nb.njit(**_JIT)
+def window_one(ring, oldest, ct, c2, h_scale, mt, acc, resume):  # noqa: ANN001, ANN201
+    """One row's window state (the live step) from the ring ``(k, w)`` of its last k observations, the oldest in
+    slot ``oldest``: :func:`window_rows` of the stacked window, its squared norm as numpy sums it, in one call.
+
+    With ``resume``, the sums of the window's older values are ``acc`` (``(n_out,)``, :func:`dots`) and only the
+    newest observation's share is summed on. The same arithmetic in the same order as ``window_rows`` on the
+    window (bit for bit), without the dozen numpy calls around it (13 us of a 44 us live state).
+    """
+    k, w = ring.shape
+    n = k * w
+    h = np.empty(n)
+    sq = np.empty(n)
+    for s in range(k):
+        slot = ring[(oldest + s) % k]
+        for v in range(w):
+            h[s * w + v] = slot[v]
+            sq[s * w + v] = slot[v] * slot[v]
+    hh = np.empty(1)
+    hh[0] = _pairwise_sum(sq, 0, n)
+    done = (k - 1) * w if resume else 0
+    out = np.empty((1, ct.shape[1]))
+    if resume:
+        out[0, :] = acc
+    x = np.empty((1, n - done))
+    x[0, :] = h[done:]
+    _dots_rows(x, ct[done:], out, 0, 1, 0, ct.shape[1], resume)
+    res = np.empty((1, mt.shape[1]))
+    _kernel_embed(out, c2, hh, h_scale, mt, res, np.empty(1), 0, 1)
     return res
 
 

@@ -221,11 +221,12 @@ class StateTracker:
             return b
         done = (self.k - 1) * self._width
         if len(idx) == 1:
-            # the live step: its one row without the shares' bookkeeping below, the same arithmetic (one
-            # warm row of the projected room model: 47-69 against 63-85 us, four alternations)
+            # the live step: its one row in one compiled call from its ring, the same arithmetic (one warm row of the
+            # projected room model: 31 against 44 us, the window, its norm and the arrays around it in numpy)
             i = int(idx[0])
-            return window_states(self._windows(idx).reshape(1, -1), self._hct, self._hc2, self._h_scale,
-                                 self._emb_t, self._acc[i:i + 1] if self._ahead[i] == 2 else None, done)
+            prepared = bool(self._ahead[i] == 2)
+            return _kernels.window_one(self._obs[i], int(self._oldest[i]), self._hct, self._hc2, self._h_scale,
+                                       self._emb_t, self._acc[i] if prepared else self._hc2, prepared)
         # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
         # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)

@@ -271,3 +271,18 @@ def test_exp_is_glibcs_bit_for_bit() -> None:
     _libm_exp_each(x, want)
     same = (got.view(np.uint64) == want.view(np.uint64)) | (np.isnan(got) & np.isnan(want))
     assert same.all(), f'{(~same).sum()} values differ, first x = {x[~same][:3].tolist()}'
+
+
+@pytest.mark.parametrize('n', [0, 1, 7, 8, 9, 127, 128, 129, 168, 257, 900, 4099])
+def test_pairwise_sum_is_numpys_bit_for_bit(n: int) -> None:
+    """The live window's squared norm is summed as numpy sums (blocks of 128 by eight accumulators, halves at a
+    multiple of 8), from any offset, and as numpy sums along the rows of a batch."""
+    rng = np.random.default_rng(n)
+    for _ in range(40):
+        h = rng.normal(size=n + 3) * 10.0 ** rng.integers(-6, 6, size=n + 3)
+        sq = h * h
+        assert _kernels._pairwise_sum(sq, 0, n) == (h[:n] * h[:n]).sum()
+        assert _kernels._pairwise_sum(sq, 3, n) == sq[3:].sum()
+    rows = rng.normal(size=(5, n))
+    sums = (rows * rows).sum(axis=1)
+    assert all(_kernels._pairwise_sum(rows[i] * rows[i], 0, n) == sums[i] for i in range(5))
