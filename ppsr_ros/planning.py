@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -348,7 +349,11 @@ def _rows(beliefs: FloatArray, dim: int) -> FloatArray:
     rows = np.ascontiguousarray(np.atleast_2d(beliefs), dtype=np.float64)
     if rows.ndim != 2 or rows.shape[1] != dim:
         raise ValueError(f'states of shape (N, {dim}) expected, got {np.shape(beliefs)}')
-    if np.isnan(rows).any():
+    if len(rows) == 1:  # the live step: its few values in Python (0.4 against 4 us); a NaN makes the sum NaN
+        values = rows[0].tolist()
+        if math.isnan(sum(values)) and any(math.isnan(v) for v in values):  # not only +inf and -inf
+            raise ValueError('state holds NaN')
+    elif np.isnan(rows).any():
         raise ValueError('state holds NaN')
     return rows
 
@@ -421,7 +426,7 @@ class Policy:
             if remember:
                 j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q[0], j,  # type: ignore[union-attr]
                                   radius=self.revisit_radius, scale=self.scale)
-            return np.array([self.allowed[j]], np.int64), np.array([q[0, j]])
+            return self.allowed[j:j + 1].astype(np.int64), q[0, j:j + 1].copy()
         if self.explore > 0.0 and ids is not None:
             steps = np.full(len(ids), int(step), np.int64)
             coin_key, pick_key = _explore_keys(int(seed))

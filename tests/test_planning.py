@@ -195,6 +195,19 @@ def _two_state_policy(revisit: str = 'next') -> Policy:
                   revisit=revisit)
 
 
+def test_a_state_with_nan_is_refused_and_infinities_are_far_states() -> None:
+    """One row (the live step, checked in Python) and a batch alike: a NaN anywhere is refused in one line; a
+    state of +inf and -inf is a far state (clipped like any), not a NaN."""
+    policy = dataclasses.replace(_two_state_policy(), points=np.array([[0.0, 0.0]] * 3 + [[1.0, 1.0]] * 3),
+                                 scale=np.ones(2))
+    for x in ([[np.nan, 0.0]], [[0.0, np.nan]], [[np.inf, np.nan]], [[0.0, 0.0], [1.0, np.nan]]):
+        with pytest.raises(ValueError, match='^state holds NaN$'):
+            policy.act(np.array(x))
+    far = policy.act(np.array([[np.inf, -np.inf]]))
+    assert far[0].shape == (1,) and np.isfinite(far[1]).all()
+    np.testing.assert_array_equal(far[0], policy.act(np.array([[np.inf, -np.inf], [0.0, 0.0]]))[0][:1])
+
+
 def test_a_revisited_state_takes_the_best_action_not_yet_taken_there() -> None:
     """``revisit='next'``: at a state its episode has been in, a step takes the best-valued allowed action not
     yet taken there (the first of equal values); once all have been taken, as on a first visit. Each
