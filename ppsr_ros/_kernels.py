@@ -401,6 +401,19 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001,
             w[p] = _exp(w[p] + term)
         head = mt[0]
         j = 0
+        if d == 5:  # the room's and the pen's d: all five in one pass, five chains of additions side by side
+            s0, s1 = 0.0 + 1.0 * head[0], 0.0 + 1.0 * head[1]
+            s2, s3, s4 = 0.0 + 1.0 * head[2], 0.0 + 1.0 * head[3], 0.0 + 1.0 * head[4]
+            for p in range(n_out):
+                v = w[p]
+                row = mt[p + 1]
+                s0 += v * row[0]
+                s1 += v * row[1]
+                s2 += v * row[2]
+                s3 += v * row[3]
+                s4 += v * row[4]
+            res[r, 0], res[r, 1], res[r, 2], res[r, 3], res[r, 4] = s0, s1, s2, s3, s4
+            j = 5
         while j + 4 <= d:
             s0, s1 = 0.0 + 1.0 * head[j], 0.0 + 1.0 * head[j + 1]
             s2, s3 = 0.0 + 1.0 * head[j + 2], 0.0 + 1.0 * head[j + 3]
