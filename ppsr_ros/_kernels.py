@@ -48,7 +48,7 @@ from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
 __all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
-           'neighbours', 'q_values', 'window_one', 'window_rows']
+           'neighbours', 'q_values', 'ring_write', 'window_one', 'window_rows']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
 LEAF = 32  # points per leaf of the look-up's index
@@ -535,6 +535,16 @@ def _pairwise_sum(a, lo, n):  # noqa: ANN001, ANN202
         stage[top + 1] = 0
         top += 1
     return sums[0]
+
+
+@nb.njit(**_JIT)
+def ring_write(ring, slot, obs, proj, project):  # noqa: ANN001, ANN201
+    """``ring[slot] = obs[0] @ proj`` (:func:`_dots_rows`: the bits :func:`dots` gives), or ``obs[0]`` itself when
+    not ``project``: the live step's observation into its window's ring in one call (numpy around it took 8 us)."""
+    if project:
+        _dots_rows(obs, proj, ring[slot:slot + 1], 0, 1, 0, proj.shape[1], False)
+    else:
+        ring[slot, :] = obs[0]
 
 
 @nb.njit(**_JIT)

@@ -189,11 +189,13 @@ class StateTracker:
             self._act[idx] = np.concatenate([self._act[idx, 1:], actions[:, None]], axis=1)
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
         elif len(idx) == 1:
-            # the live step: its one row's writes in Python scalars, the same writes as below (12.5 against
-            # 2.8 us in process, a planning process beside it)
-            i, new = int(idx[0]), self._project(obs)[0]
+            # the live step: its observation projected into the ring in one compiled call, the rest in Python
+            # scalars, the same writes as below (17 against 9 us in process)
+            i = int(idx[0])
             oldest = int(self._oldest[i])
-            self._obs[i, oldest] = new
+            project = self._proj is not None
+            _kernels.ring_write(self._obs[i], oldest, np.ascontiguousarray(obs), self._proj if project else obs,
+                                project)
             self._oldest[i] = (oldest + 1) % self.k
             self._ahead[i] = 2 if self._ahead[i] == 1 else 0
         else:
