@@ -47,7 +47,7 @@ from numba.core import config
 from numba.core.codegen import get_host_cpu_features
 from numba.extending import intrinsic
 
-__all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'near_choose', 'near_mask',
+__all__ = ['Index', 'dots', 'filter_one', 'filter_rows', 'logits', 'near_choose',
            'neighbours', 'q_values', 'ring_write', 'window_one', 'window_rows']
 
 _JIT = {'cache': True, 'nogil': True, 'boundscheck': False}
@@ -642,7 +642,7 @@ def filter_rows(e: np.ndarray, totals: np.ndarray, ops_flat: np.ndarray, actions
 
 # -- the memory of the visited states (the near-revisit rule) -------------------------------------
 @nb.njit(**_JIT)
-def near_mask(states, actions, n, x, radius2):  # noqa: ANN001, ANN201
+def _near_mask(states, actions, n, x, radius2):  # noqa: ANN001, ANN201
     """The bitmask of the actions taken at the first ``n`` of an episode's ``states`` within squared distance
     ``radius2`` of ``x`` (0: none), each squared distance summed coordinate by coordinate
     (:class:`ppsr_ros.planning.Visits`: the near-revisit rule, the same for a live row and a batch row)."""
@@ -664,7 +664,7 @@ def near_choose(states, actions, count, slots, x, q, first, radius2, out):  # no
     Each episode ``slots[r]`` keeps its first ``count`` scaled states and the actions taken at them in
     ``states[slot]`` / ``actions[slot]`` (room for one more: the caller grows them). Row ``r`` takes
     ``first[r]`` unless a state of its episode lies within squared distance ``radius2``
-    (:func:`near_mask`); then the best-valued action of ``q[r]`` not taken near it (the first of equal
+    (:func:`_near_mask`); then the best-valued action of ``q[r]`` not taken near it (the first of equal
     values; ``first[r]`` when every one has been), and the state and the action are remembered. Returns
     how many rows were revisits (:class:`ppsr_ros.planning.Visits`).
     """
@@ -672,7 +672,7 @@ def near_choose(states, actions, count, slots, x, q, first, radius2, out):  # no
     for r in range(slots.shape[0]):
         s = slots[r]
         n = count[s]
-        mask = near_mask(states[s], actions[s], n, x[r], radius2)
+        mask = _near_mask(states[s], actions[s], n, x[r], radius2)
         j = first[r]
         if mask:
             revisits += 1

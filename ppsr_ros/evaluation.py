@@ -124,7 +124,7 @@ def evaluate_agent(kind: str, *, world: str, layout: str, episodes: int, seed: i
     taken = np.full((episodes, max_steps), -1, np.int64) if record_actions else None
     cols = list(dims) if dims is not None else None
     visits = Visits() if policy is not None and policy.revisit != 'same' else None  # what each episode did where
-    if cache is None:
+    if cache is None and policy is not None:
         cache = QCache()  # the values of states met before (a sixth of a noise-free room's): the same values
     clock = _StageClock(timings)
     for t in range(max_steps):
