@@ -190,7 +190,7 @@ class StateTracker:
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
         elif len(idx) == 1:
             # the live step: its observation projected into the ring in one compiled call, the rest in Python
-            # scalars, the same writes as below (17 against 9 us in process)
+            # scalars, the same writes as below (6.5 against 17 us hot, in process)
             i = int(idx[0])
             oldest = int(self._oldest[i])
             project = self._proj is not None
