@@ -6,7 +6,8 @@ Without ``--model`` a model is trained on the paper-layout sample bag at 2000 ba
 centres (d = 5). The input is a simulated walk (random actions, the images the robot sees), so the
 beliefs stay where the model puts them. Floor, in the same run: the bare numpy of the step -- the
 kernel responses to the 500 centres (one matrix-vector product and one ``exp``) and the weighted
-operator sum -- with no normalisation, guard or look-up. A last row says what the policy's look-up
+operator sum -- with no normalisation, guard or look-up; timed in blocks between the other rows, its
+median over all of them. A last row says what the policy's look-up
 holds in memory at the model's point budget, against the belief points alone.
 """
 
@@ -90,10 +91,19 @@ def main() -> None:
         policy.act(walk_beliefs[i[0] % len(walk)][None, :])
 
     rows = []
-    floor_t = timed(floor, repeats)
-    stages = {'filter': statistics.median(timed(filter_only, repeats)) * 1e6,
-              'policy look-up': statistics.median(timed(lookup_only, repeats)) * 1e6}
+    # the floor in blocks between the other measurements, its median over all of them: one block at the start
+    # could fall on a slow moment (a run on 2026-12-24 put it at 51 us, above the filter step alone, 44 us)
+    floor_t: list[float] = []
+
+    def floor_block() -> None:
+        floor_t.extend(timed(floor, max(10, repeats // 4)))
+
+    floor_block()
+    stages = {'filter': statistics.median(timed(filter_only, repeats)) * 1e6}
+    floor_block()
+    stages['policy look-up'] = statistics.median(timed(lookup_only, repeats)) * 1e6
     for name, fn in (('filter step + policy look-up', step), ('filter step alone', filter_only)):
+        floor_block()
         t = timed(fn, repeats)
         med = statistics.median(t) * 1e6
         rows.append({'figure': f'{name} (d={model.meta["dim"]}, {len(c)} centres, 10x10 image)', 'unit': 'us',
@@ -128,6 +138,7 @@ def main() -> None:
                 parts[name].append(dt)
 
         live()
+        floor_block()
         timed(live, repeats)
         t = [a + b + c for a, b, c in zip(*(parts[n][1:] for n in ('tracker step', 'state', 'policy look-up')),
                                           strict=True)]
@@ -143,7 +154,12 @@ def main() -> None:
                      'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py',
                      'stages_us': {k: statistics.median(v[1:]) * 1e6 for k, v in parts.items()}})
-    rows.append(window_sizes(repeats, statistics.median(floor_t) * 1e6))
+    floor_block()
+    floor_us = statistics.median(floor_t) * 1e6
+    for row in rows:  # every row against the floor over the whole run
+        row['floor'] = floor_us
+        row['ratio_to_floor'] = row['median'] / floor_us
+    rows.append(window_sizes(repeats, floor_us))
     rows.append(lookup_memory(policy))
     write('filter_step', rows)
 
