@@ -205,11 +205,15 @@ def test_dots_sum_in_row_order_and_resume_bit_for_bit(rows: int, n_in: int, n_ou
 
 def _reference_window(x: np.ndarray, ct: np.ndarray, c2: np.ndarray, h_scale: float, mt: np.ndarray) -> np.ndarray:
     """The window state's roundings spelled out: the in-order sums less ``c2``, less the row's maximum,
-    the maximum less the norm term added back, numpy's ``exp``, then ``[1, w] @ mt`` summed in order."""
+    the maximum less the norm term added back, ``exp`` value by value, then ``[1, w] @ mt`` summed in order.
+    The ``exp`` is the package's (glibc's bits, checked against the C library below), not numpy's, whose
+    own vector path on a machine with AVX-512 rounds otherwise."""
     logit = _reference_dots(x, ct) - c2
     top = logit.max(1)
-    w = np.exp((logit - top[:, None]) + (top - (x * x).sum(axis=1) * h_scale)[:, None])
-    return _reference_dots(np.concatenate([np.ones((len(x), 1)), w], axis=1), mt)
+    e = ((logit - top[:, None]) + (top - (x * x).sum(axis=1) * h_scale)[:, None]).ravel()
+    w = np.empty_like(e)
+    _exp_each(e, w)
+    return _reference_dots(np.concatenate([np.ones((len(x), 1)), w.reshape(len(x), -1)], axis=1), mt)
 
 
 @pytest.mark.parametrize('rows, n_in, n_out', [(1, 7, 5), (1, 70, 1000), (8, 30, 64), (9, 30, 64), (40, 45, 300),
