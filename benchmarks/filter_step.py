@@ -31,6 +31,8 @@ from _common import bench_model, walk_images, write  # noqa: E402
 from ppsr_ros.model import load_model  # noqa: E402
 from ppsr_ros.planning import Policy  # noqa: E402
 
+FLOOR_WHAT = 'bare kernel responses (matrix-vector product + exp) + weighted operator sum'
+
 
 def timed(fn, n: int) -> list[float]:  # noqa: ANN001
     out = []
@@ -108,9 +110,7 @@ def main() -> None:
         med = statistics.median(t) * 1e6
         rows.append({'figure': f'{name} (d={model.meta["dim"]}, {len(c)} centres, 10x10 image)', 'unit': 'us',
                      'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
-                     'floor': statistics.median(floor_t) * 1e6,
-                     'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
-                     'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
+                     'floor': None, 'floor_what': FLOOR_WHAT, 'ratio_to_floor': None, 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py', 'stages_us': stages})
     # one live step of each state kind (ppsr_ros.states), as belief_runtime takes it: the tracker's step, its
     # state and the look-up (the image's wait), then, once the action is out, the next state's prepared share
@@ -149,14 +149,12 @@ def main() -> None:
                                'the next state prepared after the action, apart)',
                      'unit': 'us',
                      'median': med, 'spread': [float(np.percentile(t, 5) * 1e6), float(np.percentile(t, 95) * 1e6)],
-                     'floor': statistics.median(floor_t) * 1e6,
-                     'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
-                     'ratio_to_floor': med / (statistics.median(floor_t) * 1e6), 'target': '<= 50 us median',
+                     'floor': None, 'floor_what': FLOOR_WHAT, 'ratio_to_floor': None, 'target': '<= 50 us median',
                      'command': 'python benchmarks/filter_step.py',
                      'stages_us': {k: statistics.median(v[1:]) * 1e6 for k, v in parts.items()}})
     floor_block()
     floor_us = statistics.median(floor_t) * 1e6
-    for row in rows:  # every row against the floor over the whole run
+    for row in rows:  # every row against the floor over the whole run (None until then)
         row['floor'] = floor_us
         row['ratio_to_floor'] = row['median'] / floor_us
     rows.append(window_sizes(repeats, floor_us))
@@ -190,7 +188,8 @@ def lookup_memory(policy: Policy) -> dict:
 def window_sizes(repeats: int, floor_us: float) -> dict:
     """The window state's own arithmetic for one live row at several history-map sizes (random values).
 
-    :func:`ppsr_ros.states.window_states`, the function ``belief_runtime``'s tracker calls: the
+    :func:`ppsr_ros.states.window_states`, a batch's function (``belief_runtime``'s one row takes
+    :func:`ppsr_ros._kernels.window_one`, the same arithmetic after the window's assembly): the
     logits of ``h`` against every history centre (the fixed-order row kernel), their ``exp`` and the
     embedding. This says which map (centres x stacked observation values) fits the 50 us target,
     without planning anything; the sizes other than the models' own (2000 x 900) are not trained models.
@@ -214,8 +213,7 @@ def window_sizes(repeats: int, floor_us: float) -> dict:
     own = out['2000 x 900']
     return {'figure': 'window state alone, one row, by history map (centres x stacked values; random values)',
             'unit': 'us', 'median': own, 'floor': floor_us,
-            'floor_what': 'bare kernel responses (matrix-vector product + exp) + weighted operator sum',
-            'ratio_to_floor': own / floor_us, 'target': '<= 50 us median (with the look-up)',
+            'floor_what': FLOOR_WHAT, 'ratio_to_floor': own / floor_us, 'target': '<= 50 us median (with the look-up)',
             'command': 'python benchmarks/filter_step.py', 'stages_us': out}
 
 

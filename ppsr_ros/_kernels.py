@@ -388,8 +388,8 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001,
     row's state after the constant feature's row of ``mt``, feature after feature (the roundings of
     the logits less their maximum, the norm term added, glibc's ``exp`` (:func:`_exp`; numpy's here) and
     :func:`_dots_scalar`'s order of additions). Four of the state's coordinates are summed at
-    once in registers, the rest one by one (each coordinate's sum is its own: the same additions in the
-    same order either way).
+    once in registers (five when five are left), the rest one by one (each coordinate's sum is its own:
+    the same additions in the same order either way).
     """
     _less_top(out, c2, tops, lo, hi)
     n_out = out.shape[1]
@@ -401,20 +401,21 @@ def _kernel_embed(out, c2, hh, h_scale, mt, res, tops, lo, hi):  # noqa: ANN001,
             w[p] = _exp(w[p] + term)
         head = mt[0]
         j = 0
-        if d == 5:  # the room's and the pen's d: all five in one pass, five chains of additions side by side
-            s0, s1 = 0.0 + 1.0 * head[0], 0.0 + 1.0 * head[1]
-            s2, s3, s4 = 0.0 + 1.0 * head[2], 0.0 + 1.0 * head[3], 0.0 + 1.0 * head[4]
-            for p in range(n_out):
-                v = w[p]
-                row = mt[p + 1]
-                s0 += v * row[0]
-                s1 += v * row[1]
-                s2 += v * row[2]
-                s3 += v * row[3]
-                s4 += v * row[4]
-            res[r, 0], res[r, 1], res[r, 2], res[r, 3], res[r, 4] = s0, s1, s2, s3, s4
-            j = 5
         while j + 4 <= d:
+            if d - j == 5:  # five left (the room's and the pen's d = 5): one pass, five chains side by side
+                s0, s1 = 0.0 + 1.0 * head[j], 0.0 + 1.0 * head[j + 1]
+                s2, s3, s4 = 0.0 + 1.0 * head[j + 2], 0.0 + 1.0 * head[j + 3], 0.0 + 1.0 * head[j + 4]
+                for p in range(n_out):
+                    v = w[p]
+                    row = mt[p + 1]
+                    s0 += v * row[j]
+                    s1 += v * row[j + 1]
+                    s2 += v * row[j + 2]
+                    s3 += v * row[j + 3]
+                    s4 += v * row[j + 4]
+                res[r, j], res[r, j + 1], res[r, j + 2], res[r, j + 3], res[r, j + 4] = s0, s1, s2, s3, s4
+                j += 5
+                continue
             s0, s1 = 0.0 + 1.0 * head[j], 0.0 + 1.0 * head[j + 1]
             s2, s3 = 0.0 + 1.0 * head[j + 2], 0.0 + 1.0 * head[j + 3]
             for p in range(n_out):

@@ -53,8 +53,7 @@ def window_states(h: FloatArray, hct: FloatArray, hc2: FloatArray, h_scale: floa
     ``acc``: the sums ``h[:, :done] @ hct[:done]`` already formed (:func:`ppsr_ros._kernels.dots`); the
     rest is summed on from them, which gives the state bit for bit as summing at once.
     """
-    # each row's squared norm as numpy sums it; one row (the live step) in a scalar, a few numpy calls fewer
-    hh = np.array([(h * h).sum()]) if len(h) == 1 else (h * h).sum(axis=1)
+    hh = (h * h).sum(axis=1)  # each row's squared norm as numpy sums it (the live row: _kernels.window_one)
     if acc is None:
         return _kernels.window_rows(h, hct, hc2, hh, h_scale, emb_t)
     return _kernels.window_rows(h[:, done:], hct[done:], hc2, hh, h_scale, emb_t, acc)
@@ -248,7 +247,7 @@ class StateTracker:
 
     def _windows(self, rows: NDArray[np.intp]) -> FloatArray:
         """``(len(rows), k, D)`` (``k, r`` projected): each row's last ``k`` observations, oldest first."""
-        if len(rows) == 1:  # the live step (its state, then its prepare): the ring by two slices, not a gather
+        if len(rows) == 1:  # the live step's prepare: the ring by two slices, not a gather
             i = int(rows[0])
             oldest = int(self._oldest[i])
             return np.concatenate((self._obs[i, oldest:], self._obs[i, :oldest]))[None]

@@ -234,6 +234,10 @@ def test_window_rows_form_the_state_in_one_order_bit_for_bit(rows: int, n_in: in
     m = n_in // 3
     np.testing.assert_array_equal(_kernels.window_rows(x[:, m:], ct[m:], c2, hh, 0.3, mt,
                                                        _kernels.dots(x[:, :m], ct[:m])), want)
+    for d in (1, 3, 4, 9):  # other state sizes: coordinates four (or five) at once and one by one
+        mt_d = rng.normal(size=(n_out + 1, d))
+        np.testing.assert_array_equal(_kernels.window_rows(x, ct, c2, hh, 0.3, mt_d),
+                                      _reference_window(x, ct, c2, 0.3, mt_d))
     with pytest.raises(ValueError, match=f'need {n_out + 1} rows'):
         _kernels.window_rows(x, ct, c2, hh, 0.3, mt[1:])
 
