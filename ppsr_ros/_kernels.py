@@ -659,6 +659,27 @@ def _near_mask(states, actions, n, x, radius2):  # noqa: ANN001, ANN201
 
 
 @nb.njit(**_JIT)
+def _near_row(states, actions, count, s, x, q, first, radius2):  # noqa: ANN001, ANN202
+    """One row of :func:`near_choose`: the action episode slot ``s`` takes at the scaled state ``x`` (``q``: the
+    allowed actions' values, ``first``: the choice at a first visit), remembered; and 1 for a revisit, else 0."""
+    n = count[s]
+    mask = _near_mask(states[s], actions[s], n, x, radius2)
+    j = first
+    if mask:
+        best = -1
+        for a in range(q.shape[0]):
+            if not mask >> a & 1 and (best < 0 or q[a] > q[best]):
+                best = a
+        if best >= 0:
+            j = best
+    for c in range(x.shape[0]):
+        states[s, n, c] = x[c]
+    actions[s, n] = j
+    count[s] = n + 1
+    return j, 1 if mask else 0
+
+
+@nb.njit(**_JIT)
 def near_choose(states, actions, count, slots, x, q, first, radius2, out):  # noqa: ANN001, ANN201
     """The near-revisit rule for rows ``x`` (scaled states) of the episodes in ``slots``, in row order.
 
@@ -671,24 +692,19 @@ def near_choose(states, actions, count, slots, x, q, first, radius2, out):  # no
     """
     revisits = 0
     for r in range(slots.shape[0]):
-        s = slots[r]
-        n = count[s]
-        mask = _near_mask(states[s], actions[s], n, x[r], radius2)
-        j = first[r]
-        if mask:
-            revisits += 1
-            best = -1
-            for a in range(q.shape[1]):
-                if not mask >> a & 1 and (best < 0 or q[r, a] > q[r, best]):
-                    best = a
-            if best >= 0:
-                j = best
-        for c in range(x.shape[1]):
-            states[s, n, c] = x[r, c]
-        actions[s, n] = j
-        count[s] = n + 1
-        out[r] = j
+        out[r], hit = _near_row(states, actions, count, slots[r], x[r], q[r], first[r], radius2)
+        revisits += hit
     return revisits
+
+
+@nb.njit(**_JIT)
+def near_choose_one(states, actions, count, slot, state, scale, q, first, radius2):  # noqa: ANN001, ANN201
+    """:func:`near_choose` for one state (the live step), divided by ``scale`` here (the bits numpy's division
+    gives a batch): the action taken, and 1 for a revisit, else 0."""
+    x = np.empty(state.shape[0])
+    for c in range(state.shape[0]):
+        x[c] = state[c] / scale[c]
+    return _near_row(states, actions, count, slot, x, q, first, radius2)
 
 
 # -- k-NN look-up over merged belief points ------------------------------------------------------
@@ -877,20 +893,26 @@ def _row(index, counts, kk, queried, k, belief, scale, limit, nn, take, buf):  #
 
 
 @nb.njit(parallel=True, **_JIT)
-def _q_one_parallel(index, counts, kk, queried, k, values, beliefs, scale, limit, q, best, chunks):  # noqa: ANN001, ANN202
-    """One belief (the live step): its actions' searches spread over threads; the same Q values as :func:`_q_rows`."""
-    query = _query(beliefs[0], scale, limit)
+def q_one(index, counts, kk, queried, k, values, belief, scale, limit):  # noqa: ANN001, ANN201
+    """One belief ``(d,)`` (the live step): the queried actions' Q values (their searches spread over threads; the
+    same values as :func:`_q_rows`) and the first position of the largest, or -1, nothing searched, for a
+    belief that holds NaN. One call from the policy instead of the batch's checks and arrays around it."""
+    q = np.empty(queried.shape[0])
+    for c in range(belief.shape[0]):
+        if np.isnan(belief[c]):
+            return q, -1
+    query = _query(belief, scale, limit)
     for j in nb.prange(queried.shape[0]):
         nn = np.empty(k, np.intp)
         take = np.empty(k)
         _action_row(index, counts, kk, queried[j], k, query, nn, take, np.empty(k), np.empty(_STACK, np.intp),
                     np.empty(_STACK), np.empty(LEAF))
-        q[0, j] = _action_q(counts, kk, queried[j], k, values, nn, take)
+        q[j] = _action_q(counts, kk, queried[j], k, values, nn, take)
     j_best = 0
     for j in range(1, queried.shape[0]):
-        if q[0, j] > q[0, j_best]:
+        if q[j] > q[j_best]:
             j_best = j
-    best[0] = j_best
+    return q, j_best
 
 
 @nb.njit(**_JIT)
@@ -1017,6 +1039,12 @@ class Index:
         self.n = len(points)
 
 
+def one_call(index: Index, queried: np.ndarray) -> bool:
+    """Whether one belief's look-up is :func:`q_one` (its actions over the threads): from ``_SPLIT_ACTIONS`` points,
+    and more than one action; a smaller one is :func:`q_values`' serial search."""
+    return len(queried) > 1 and index.n >= _SPLIT_ACTIONS
+
+
 def q_values(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarray, k: int, values: np.ndarray,
              beliefs: np.ndarray, scale: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
     """``(N, len(queried))`` Q values, and per row the first position of the largest.
@@ -1027,8 +1055,8 @@ def q_values(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarr
     """
     q = np.empty((len(beliefs), len(queried)))
     best = np.empty(len(beliefs), np.intp)
-    if len(beliefs) == 1 and len(queried) > 1 and index.n >= _SPLIT_ACTIONS:  # the live step
-        _q_one_parallel(index.arrays, counts, kk, queried, k, values, beliefs, scale, limit, q, best, 1)
+    if len(beliefs) == 1 and one_call(index, queried):  # the live step's search, when not through q_one itself
+        q[0], best[0] = q_one(index.arrays, counts, kk, queried, k, values, beliefs[0], scale, limit)
         return q, best
     args = (index.arrays, counts, kk, queried, k, values, beliefs, _z_order(beliefs, scale, limit), scale, limit,
             q, best)

@@ -119,16 +119,15 @@ class Visits:
         """The allowed-action index to take at ``state`` (``q``: the allowed actions' values), where a
         first visit takes ``first``; the choice is remembered. ``radius`` > 0: a state within ``radius``
         of one the episode has been in, after dividing by ``scale`` (when given), is a revisit of it."""
-        if radius > 0.0:  # one row of choose_near, without its batch's conversions (25 against 10 us)
-            x = np.asarray(state, np.float64).reshape(1, -1)
-            x = x if scale is None else x / scale
-            self._one[0] = self._slot_of(int(episode), x.shape[1])
-            self._room(self._one[:1])
-            self._one[1] = first
-            self.revisits += _kernels.near_choose(self._states, self._actions, self._count, self._one[:1], x,
-                                                  np.asarray(q, np.float64).reshape(1, -1), self._one[1:2],
-                                                  radius * radius, self._one[2:])
-            return int(self._one[2])
+        if radius > 0.0:  # one row of choose_near in one compiled call, without its batch's conversions
+            x = np.ascontiguousarray(state, np.float64).reshape(-1)
+            slot = self._slot_of(int(episode), len(x))
+            self._grow(int(self._count[slot]) + 1)
+            j, hit = _kernels.near_choose_one(self._states, self._actions, self._count, slot, x,
+                                              np.ones(len(x)) if scale is None else np.asarray(scale, np.float64),
+                                              np.ascontiguousarray(q, np.float64).reshape(-1), first, radius * radius)
+            self.revisits += hit
+            return j
         seen = self._taken.setdefault(episode, {})
         key = np.ascontiguousarray(state, np.float64).tobytes()
         mask = seen.get(key)
@@ -166,7 +165,6 @@ class Visits:
         self._states = np.empty((0, 8, dim))
         self._actions = np.empty((0, 8), np.int64)
         self._count = np.empty(0, np.int64)
-        self._one = np.empty(3, np.intp)  # one row's slot, first choice and choice (choose)
 
     def _slots(self, ids: NDArray[np.int64], dim: int) -> NDArray[np.intp]:
         """The pool's slot of each episode (new ones for episodes it has not seen), with room for one more state."""
@@ -203,6 +201,10 @@ class Visits:
         else:  # an episode twice in one call (the evaluation never does it) takes two states
             held, times = np.unique(slots, return_counts=True)
             need = int((self._count[held] + times).max())
+        self._grow(need)
+
+    def _grow(self, need: int) -> None:
+        """Room for ``need`` states in every slot (the steps doubled while fewer)."""
         while need > self._states.shape[1]:
             self._states = np.concatenate([self._states, np.empty_like(self._states)], axis=1)
             self._actions = np.concatenate([self._actions, np.empty_like(self._actions)], axis=1)
@@ -409,24 +411,16 @@ class Policy:
         With ``cache``, a state met before takes its values from there instead of a search (:class:`QCache`:
         the same values).
         """
+        ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
+        if cache is None and (ids is None or len(ids) == 1) and (one := self._one(beliefs)) is not None:
+            return self._choose_one(beliefs, *one, seed=seed, ids=ids, step=step, visits=visits)
         if cache is None:
             q, best = self._q(beliefs, 'allowed')
         else:
             q, best = cache.q_values(self._lookup('allowed')[0], beliefs, lambda rows: self._q(rows, 'allowed'))
-        ids = None if episodes is None else np.asarray(episodes, np.int64).reshape(-1)
-        remember = visits is not None and ids is not None and self.revisit == 'next'
         if len(q) == 1 and (ids is None or len(ids) == 1):
-            # the live step: the same draws and choice in Python scalars (numpy's per-call cost was a third
-            # of the look-up around the search: benchmarks/live_options.py)
-            j = int(best[0])
-            if self.explore > 0.0 and ids is not None:
-                coin_key, pick_key = _explore_keys(int(seed))
-                if counter_word(coin_key, ids[0], step) * 2.0**-53 < self.explore:
-                    j = int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))
-            if remember:
-                j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q[0], j,  # type: ignore[union-attr]
-                                  radius=self.revisit_radius, scale=self.scale)
-            return self.allowed[j:j + 1].astype(np.int64), q[0, j:j + 1].copy()
+            return self._choose_one(beliefs, q[0], int(best[0]), seed=seed, ids=ids, step=step, visits=visits)
+        remember = visits is not None and ids is not None and self.revisit == 'next'
         if self.explore > 0.0 and ids is not None:
             steps = np.full(len(ids), int(step), np.int64)
             coin_key, pick_key = _explore_keys(int(seed))
@@ -441,6 +435,43 @@ class Policy:
             best = np.array([visits.choose(e, rows[i], q[i], j)  # type: ignore[union-attr]
                              for i, (e, j) in enumerate(zip(ids.tolist(), best.tolist(), strict=True))], np.intp)  # type: ignore[union-attr]
         return self.allowed[best], q[np.arange(len(q)), best]
+
+    def _one(self, beliefs: FloatArray) -> tuple[FloatArray, int] | None:
+        """The live step's look-up: one float64 state in one compiled call (:func:`ppsr_ros._kernels.q_one`, the
+        search a one-row :meth:`q_values` makes too), its allowed actions' Q and the first best; None when
+        ``beliefs`` is not one contiguous float64 state of the policy's size, or the search is not that one.
+        The batch path's checks and arrays around the search had taken a third of the live look-up (47-51 us
+        in a walk, the search itself 31-34); through here it takes 40-43.
+
+        Raises:
+            ValueError: for a state that holds NaN (as :func:`_rows`).
+        """
+        d = len(self.scale)
+        if (type(beliefs) is not np.ndarray or beliefs.dtype != np.float64 or not 1 <= beliefs.ndim <= 2
+                or beliefs.shape[-1] != d or beliefs.size != d or not beliefs.flags.c_contiguous):
+            return None
+        look, values = self._lookup('allowed')
+        if not _kernels.one_call(look.index, look.queried):
+            return None
+        q, j = _kernels.q_one(look.index.arrays, look.counts, look.kk, look.queried, look.k, values,
+                              beliefs.reshape(-1), look.scale, look.limit)
+        if j < 0:
+            raise ValueError('state holds NaN')
+        return q, j
+
+    def _choose_one(self, beliefs: FloatArray, q: FloatArray, j: int, *, seed: int, ids: NDArray[np.int64] | None,
+                    step: int, visits: Visits | None) -> tuple[NDArray[np.int64], FloatArray]:
+        """:meth:`act` for one state (``q``: its allowed actions' values, ``j``: the first best) in Python scalars:
+        the same draws and choice as a batch's row (numpy's per-call cost was a third of the look-up around
+        the search: ``benchmarks/live_options.py``)."""
+        if self.explore > 0.0 and ids is not None:
+            coin_key, pick_key = _explore_keys(int(seed))
+            if counter_word(coin_key, ids[0], step) * 2.0**-53 < self.explore:
+                j = int(counter_word(pick_key, ids[0], step) * (len(self.allowed) / 2.0**53))
+        if visits is not None and ids is not None and self.revisit == 'next':
+            j = visits.choose(int(ids[0]), np.asarray(beliefs, np.float64).reshape(-1), q, j,
+                              radius=self.revisit_radius, scale=self.scale)
+        return self.allowed[j:j + 1].astype(np.int64), q[j:j + 1].copy()
 
     def with_explore(self, explore: float, revisit: str | None = None, radius: float | None = None) -> Policy:
         """A copy acting with exploration probability ``explore`` (and ``revisit``, ``radius`` when given): the

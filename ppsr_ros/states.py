@@ -172,9 +172,13 @@ class StateTracker:
 
     def step(self, actions: NDArray[np.integer], obs: FloatArray, rows: NDArray[np.intp] | None = None) -> None:
         """Condition the episodes ``rows`` (all when omitted) on the action taken and what followed."""
-        idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
         obs = self._check(obs)
-        actions = np.asarray(actions, np.intp).reshape(-1)
+        actions = np.asarray(actions, np.intp)
+        if rows is None and self.n == 1 and self.kind == 'window' and len(obs) == 1 and actions.size == 1:
+            self._step_one(0, obs)  # the live step: the one row's test first
+            return
+        idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
+        actions = actions.reshape(-1)
         if len(obs) != len(idx) or len(actions) != len(idx):
             raise ValueError(f'{len(actions)} actions and {len(obs)} observations for {len(idx)} episodes')
         if self.kind == 'recursive':
@@ -188,22 +192,27 @@ class StateTracker:
             self._act[idx] = np.concatenate([self._act[idx, 1:], actions[:, None]], axis=1)
             self._count[idx] = np.minimum(self._count[idx] + 1, self.k)
         elif len(idx) == 1:
-            # the live step: its observation projected into the ring in one compiled call, the rest in Python
-            # scalars, the same writes as below (6.5 against 17 us hot, in process)
-            i = int(idx[0])
-            oldest = int(self._oldest[i])
-            project = self._proj is not None
-            _kernels.ring_write(self._obs[i], oldest, np.ascontiguousarray(obs), self._proj if project else obs,
-                                project)
-            self._oldest[i] = (oldest + 1) % self.k
-            self._ahead[i] = 2 if self._ahead[i] == 1 else 0
+            self._step_one(int(idx[0]), obs)
         else:
             self._obs[idx, self._oldest[idx]] = self._project(obs)
             self._oldest[idx] = (self._oldest[idx] + 1) % self.k
             self._ahead[idx] = np.where(self._ahead[idx] == 1, 2, 0)
 
+    def _step_one(self, i: int, obs: FloatArray) -> None:
+        """The live step of a ``window`` row: its observation projected into the ring in one compiled call, the rest
+        in Python scalars, the same writes as a batch's (6.5 against 17 us hot, in process; with the live
+        row's test first in :meth:`step`, 9 against 11 us in a walk)."""
+        oldest = int(self._oldest[i])
+        project = self._proj is not None
+        obs = obs if obs.flags.c_contiguous else np.ascontiguousarray(obs)
+        _kernels.ring_write(self._obs[i], oldest, obs, self._proj if project else obs, project)
+        self._oldest[i] = (oldest + 1) % self.k
+        self._ahead[i] = 2 if self._ahead[i] == 1 else 0
+
     def states(self, rows: NDArray[np.intp] | None = None) -> FloatArray:
         """``(len(rows), d)`` states of the episodes ``rows`` (all when omitted)."""
+        if rows is None and self.n == 1 and self.kind == 'window':
+            return self._state_one(0)
         idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
         if self.kind == 'recursive':
             return self._belief[idx].copy()
@@ -222,12 +231,7 @@ class StateTracker:
             return b
         done = (self.k - 1) * self._width
         if len(idx) == 1:
-            # the live step: its one row in one compiled call from its ring, the same arithmetic (one warm row of the
-            # projected room model: 31 against 44 us, the window, its norm and the arrays around it in numpy)
-            i = int(idx[0])
-            prepared = bool(self._ahead[i] == 2)
-            return _kernels.window_one(self._obs[i], int(self._oldest[i]), self._hct, self._hc2, self._h_scale,
-                                       self._emb_t, self._acc[i] if prepared else self._hc2, prepared)
+            return self._state_one(int(idx[0]))
         # in shares of at most _WINDOW_ROWS rows, of equal sizes (a share of a few rows is slow: the centres
         # are read as often as for a full one): each row's state is computed alone whatever the share, and a
         # share's (rows, history centres) temporaries stay in cache (10,000 rows at once: 160 MB each)
@@ -240,6 +244,14 @@ class StateTracker:
                 out[at] = window_states(self._windows(share).reshape(len(share), -1), self._hct, self._hc2,
                                         self._h_scale, self._emb_t, acc, done)
         return out
+
+    def _state_one(self, i: int) -> FloatArray:
+        """The live step's ``window`` state of row ``i``: one compiled call from its ring, the same arithmetic as a
+        batch's row (one warm row of the projected room model: 31 against 44 us, the window, its norm and the
+        arrays around it in numpy)."""
+        prepared = bool(self._ahead[i] == 2)
+        return _kernels.window_one(self._obs[i], int(self._oldest[i]), self._hct, self._hc2, self._h_scale,
+                                   self._emb_t, self._acc[i] if prepared else self._hc2, prepared)
 
     def _project(self, obs: FloatArray) -> FloatArray:
         """What the window keeps of each observation: itself, or its projection (row by row, in a fixed order)."""

@@ -208,6 +208,42 @@ def test_a_state_with_nan_is_refused_and_infinities_are_far_states() -> None:
     np.testing.assert_array_equal(far[0], policy.act(np.array([[np.inf, -np.inf], [0.0, 0.0]]))[0][:1])
 
 
+def test_a_live_row_acts_as_its_batch_row_bit_for_bit() -> None:
+    """One state among many points (the live step: its search in one compiled call) acts as the same state in a
+    batch, bit for bit: the same actions and values, exploring and remembering within a radius alike; the
+    same for a row given 1-D or as a strided view; a NaN is refused in one line, a state of another shape too."""
+    from ppsr_ros import _kernels
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    assert n >= _kernels._SPLIT_ACTIONS  # the live search (several actions' searches over threads)
+    actions = rng.integers(0, 4, size=n)
+    actions[actions == 2] = 1  # an allowed action never seen: -inf
+    policy = Policy(rng.normal(size=(n, 3)), actions, rng.normal(size=n), np.full(3, 0.5), np.arange(4), 4, 7,
+                    0.9, 1e-3, 1, True, 0.0, explore=0.2, revisit='next', revisit_radius=0.3)
+    states = rng.integers(-1, 2, size=(8, 15, 3)) * 0.2 + rng.normal(0.0, 0.02, size=(8, 15, 3))
+    assert policy._one(states[0, 0][None]) is not None  # the path under test, not the batch's
+    ids = np.arange(8) + 100
+    batch, single = Visits(), Visits()
+    for t in range(15):
+        a_all, v_all = policy.act(states[:, t], seed=3, episodes=ids, step=t, visits=batch)
+        for i in range(8):
+            a, v = policy.act(np.ascontiguousarray(states[i, t][None]), seed=3, episodes=ids[i:i + 1], step=t,
+                              visits=single)
+            assert a.tolist() == [a_all[i]] and v.tolist() == [v_all[i]], (t, i)
+    assert batch.revisits == single.revisits > 20
+    x = np.ascontiguousarray(states[3, 4])
+    strided = np.zeros((1, 6))
+    strided[0, ::2] = x
+    for row in (x, strided[:, ::2]):
+        assert policy.act(row)[0].tolist() == policy.act(x[None])[0].tolist()
+        assert policy.act(row)[1].tolist() == policy.act(np.stack([x, x + 1.0]))[1][:1].tolist()
+    with pytest.raises(ValueError, match='^state holds NaN$'):
+        policy.act(np.array([[0.0, np.nan, 0.0]]))
+    with pytest.raises(ValueError, match=r'^states of shape \(N, 3\) expected'):
+        policy.act(x.reshape(3, 1))
+
+
 def test_a_revisited_state_takes_the_best_action_not_yet_taken_there() -> None:
     """``revisit='next'``: at a state its episode has been in, a step takes the best-valued allowed action not
     yet taken there (the first of equal values); once all have been taken, as on a first visit. Each
