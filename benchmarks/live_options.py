@@ -7,11 +7,14 @@ next window's older share, apart) over a simulated walk, as ``benchmarks/filter_
 for variants of its policy that would need new plans to be used: the same points and values searched
 at a smaller k, or among a random third of the points (the issue's budget of about 10^5). None is a
 plan: these rows say what each lever would buy in time, not in steps. Then the step's arithmetic as a
-prototype of plain numba loops, compiled once for float64 and once for float32 (the projection, the
-newest image's share, the kernel values and embedding, the five searches; the older share summed
-after the action): what half the bytes would buy. And the step as planned with 1 ms before each
-image spent asleep (as ``belief_runtime``'s worker waits for its image) or in a busy loop: what a
-core that has been idle costs the step. Floor, in the same run: the live step as planned.
+prototype in compiled loops (the projection, the newest image's share in tiles, the kernel values
+with glibc's ``exp`` and the embedding; the package's five searches; the older share summed after the
+action), compiled once for float64 and once for float32, its sums reassociated and called without the
+package's Python around the kernels: what half the bytes and twice the vector width would buy, and
+about the least a float32 step of this structure would take (the package's own step adds some 10 us
+of calls). And the step as planned with 1 ms before each image spent asleep (as ``belief_runtime``'s
+worker waits for its image) or in a busy loop: what a core that has been idle costs the step. Floor,
+in the same run: the live step as planned.
 """
 
 from __future__ import annotations
@@ -43,26 +46,83 @@ _JIT = {'cache': True, 'nogil': True}
 _GAP_S = 1e-3  # between two images (the gap rows): about the echo node's turn in runtime_latency.py
 
 
-@nb.njit(parallel=True, **_JIT)
-def _row_dots(x, ct, out, resume):  # noqa: ANN001, ANN202
-    """``out (+)= x @ ct`` for one row, the columns in two halves over the threads (as the live kernels split it)."""
-    n, w = ct.shape
-    half = (w + 1) // 2
-    for t in nb.prange(2):
-        lo, hi = t * half, min(w, (t + 1) * half)
-        if not resume:
-            for j in range(lo, hi):
-                out[j] = 0
+# -- the prototype: the live step's arithmetic in compiled loops, for float64 and float32 alike ----------
+# Its sums are reassociated (fastmath): a prototype's order, not the package's fixed one, so its states differ
+# from the package's in the last bits; what it measures is what the dtype's bytes and vector width would buy.
+_PROTO_JIT = {**_JIT, 'fastmath': {'reassoc', 'contract'}}
+
+
+@nb.njit(**_PROTO_JIT)
+def _proto_dots(x, ct, out):  # noqa: ANN001, ANN202
+    """``out += x @ ct``, four rows of ``ct`` a pass (the package's tiles hold its sums in registers likewise)."""
+    n, m = ct.shape[1], x.shape[0]
+    i = 0
+    while i + 4 <= m:
+        x0, x1, x2, x3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        r0, r1, r2, r3 = ct[i], ct[i + 1], ct[i + 2], ct[i + 3]
         for p in range(n):
-            xp = x[p]
-            for j in range(lo, hi):
-                out[j] += xp * ct[p, j]
+            out[p] += (x0 * r0[p] + x1 * r1[p]) + (x2 * r2[p] + x3 * r3[p])
+        i += 4
+    for j in range(i, m):
+        xj, row = x[j], ct[j]
+        for p in range(n):
+            out[p] += xj * row[p]
+
+
+@nb.njit(**_PROTO_JIT)
+def _proto_project(ring, slot, image, proj):  # noqa: ANN001, ANN202
+    """``ring[slot] = image @ proj``: the observation into its window's ring."""
+    ring[slot, :] = 0
+    _proto_dots(image, proj, ring[slot])
+
+
+@nb.njit(**_PROTO_JIT)
+def _proto_state(ring, newest, new, hc2, h_scale, emb_t, acc):  # noqa: ANN001, ANN202
+    """The window state from the ring and the older share's sums ``acc``: the newest observation's share, the
+    logits less their largest, ``exp`` (glibc's, :func:`ppsr_ros._kernels._exp`, rounded to the dtype) and the
+    embedding (``emb_t``: ``(d, 1 + centres)``). Every scalar takes the arrays' dtype (no dtype argument: the
+    dispatcher types a class object on its slow path, 10 us a call)."""
+    k, w = ring.shape
+    hh = ring[0, 0] - ring[0, 0]
+    for s in range(k):
+        for v in range(w):
+            hh += ring[s, v] * ring[s, v]
+    out = acc.copy()
+    _proto_dots(ring[newest], new, out)
+    out[0] -= hc2[0]
+    top = out[0]
+    for p in range(1, out.shape[0]):
+        out[p] -= hc2[p]
+        top = max(top, out[p])
+    term = top - hh * h_scale
+    for p in range(out.shape[0]):
+        out[p] = _kernels._exp(np.float64(out[p] - top + term))  # rounded to the dtype as it is stored
+    res = np.empty(emb_t.shape[0], acc.dtype)
+    for c in range(emb_t.shape[0]):
+        row = emb_t[c]
+        s0 = row[0]
+        for p in range(out.shape[0]):
+            s0 += out[p] * row[p + 1]
+        res[c] = s0
+    return res
+
+
+@nb.njit(**_PROTO_JIT)
+def _proto_prepare(ring, oldest, old, acc):  # noqa: ANN001, ANN202
+    """The next window's older share (this window's newer ``k - 1`` observations), after the action."""
+    k, w = ring.shape
+    acc[:] = 0
+    for s in range(1, k):
+        _proto_dots(ring[(oldest + s) % k], old[(s - 1) * w:s * w], acc)
 
 
 @nb.njit(parallel=True, **_JIT)
-def _searches(pts, order, nodes, child_boxes, root_boxes, roots, queried, q, k, out):  # noqa: ANN001, ANN202
-    """The package's exact search (:func:`ppsr_ros._kernels._nearest`) of each queried action, compiled for the
-    arrays' dtype; ``out``: each action's k-th distance."""
+def _searches(pts, order, nodes, child_boxes, root_boxes, roots, queried, x, scale, k, out):  # noqa: ANN001, ANN202
+    """The package's exact search (:func:`ppsr_ros._kernels._nearest`) of each queried action for the state ``x``
+    over ``scale``, compiled for the arrays' dtype, the actions over the threads; ``out``: each one's k-th distance."""
+    q = np.empty(x.shape[0], pts.dtype)
+    for c in range(x.shape[0]):
+        q[c] = x[c] / scale[c]
     for j in nb.prange(queried.shape[0]):
         a = queried[j]
         dist = np.empty(k, pts.dtype)
@@ -112,7 +172,7 @@ def live(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, steps
 
 def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, steps: int,
               dtype: type) -> dict[str, list[float]]:
-    """The live step's arithmetic in plain loops, in ``dtype``."""
+    """The live step's arithmetic in compiled loops (:func:`_proto_state`, the package's search), in ``dtype``."""
     look, _ = policy._lookup('allowed')
     pts, order, nodes, child_boxes, root_boxes, roots = look.index.arrays
     tracker = StateTracker.from_model(model, 'window')
@@ -120,29 +180,26 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
     proj = tracker._proj if tracker._proj is not None else np.eye(tracker.obs_dim)
     cast = {'pts': pts, 'child_boxes': child_boxes, 'root_boxes': root_boxes,
             'old': tracker._hct[:(k_hist - 1) * width], 'new': tracker._hct[(k_hist - 1) * width:],
-            'hc2': tracker._hc2, 'emb': tracker._emb_t, 'proj': proj, 'images': images, 'scale': look.scale}
+            'hc2': tracker._hc2, 'emb_t': tracker._emb_t.T, 'proj': proj, 'images': images, 'scale': look.scale}
     a = {name: np.ascontiguousarray(v, dtype) for name, v in cast.items()}
-    h = np.zeros((k_hist, width), dtype)
+    h_scale = dtype(tracker._h_scale)
+    ring = np.zeros((k_hist, width), dtype)
     acc = np.zeros(a['hc2'].shape[0], dtype)
-    newest = np.empty(width, dtype)
     found = np.empty(len(look.queried), dtype)
+    oldest = 0
     parts: dict[str, list[float]] = {'projection': [], 'state': [], 'policy look-up': []}
     for i in range(1, steps + 1):
         t = i % len(walk)
         t0 = time.perf_counter()
-        _row_dots(a['images'][t], a['proj'], newest, False)
+        _proto_project(ring, oldest, a['images'][t], a['proj'])
+        newest, oldest = oldest, (oldest + 1) % k_hist
         t1 = time.perf_counter()
-        sums = acc.copy()
-        _row_dots(newest, a['new'], sums, True)
-        norm = (h[1:] * h[1:]).sum() + (newest * newest).sum()
-        e = np.exp(sums - a['hc2'] - norm * dtype(tracker._h_scale))
-        x = a['emb'][0] + e @ a['emb'][1:]
+        x = _proto_state(ring, newest, a['new'], a['hc2'], h_scale, a['emb_t'], acc)
         t2 = time.perf_counter()
-        _searches(a['pts'], order, nodes, a['child_boxes'], a['root_boxes'], roots, look.queried,
-                  (x / a['scale']).astype(dtype), look.k, found)
+        _searches(a['pts'], order, nodes, a['child_boxes'], a['root_boxes'], roots, look.queried, x, a['scale'],
+                  look.k, found)
         t3 = time.perf_counter()
-        h[:-1], h[-1] = h[1:].copy(), newest  # the next window's older share, after the action
-        _row_dots(h[1:].reshape(-1), a['old'], acc, False)
+        _proto_prepare(ring, oldest, a['old'], acc)  # after the action
         for name, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2), strict=True):
             parts[name].append(dt)
     return parts
