@@ -1051,7 +1051,8 @@ def q_values(index: Index, counts: np.ndarray, kk: np.ndarray, queried: np.ndarr
 
     Each Q is an action's multiplicity-weighted mean value over its k nearest points; ``counts`` and
     ``values`` are per merged point; ``kk[a]`` is how many transitions action ``a``'s mean is over
-    (``-inf`` where 0). Beliefs are divided by ``scale`` and clipped to ``+-limit``.
+    (``-inf`` where 0). Beliefs are divided by ``scale`` and clipped to ``+-limit``; a NaN is the caller's to
+    refuse (``planning._rows``).
     """
     q = np.empty((len(beliefs), len(queried)))
     best = np.empty(len(beliefs), np.intp)
