@@ -1,6 +1,6 @@
 """What the design options would buy the live window step (speed only; no ROS).
 
-    python benchmarks/live_options.py [--model MODEL] [--steps 1200] [--quick]
+    python benchmarks/live_options.py [--model MODEL] [--steps 1200] [--episodes 10000] [--quick]
 
 The live step of a ``window``-state model (tracker step, state, look-up; then, after the action, the
 next window's older share, apart) over a simulated walk, as ``benchmarks/filter_step.py`` times it,
@@ -14,7 +14,10 @@ package's Python around the kernels: what half the bytes and twice the vector wi
 about the least a float32 step of this structure would take (the package's own step adds some 10 us
 of calls). And the step as planned with 1 ms before each image spent asleep (as ``belief_runtime``'s
 worker waits for its image) or in a busy loop: what a core that has been idle costs the step. Floor,
-in the same run: the live step as planned.
+in the same run: the live step as planned. A last row says what the float32 prototype would change: along
+the float64 evaluation's own trajectories (10,000 episodes; ``--episodes``), the share of visited states
+at which its greedy action differs, and its states' largest relative difference (against float32's
+epsilon).
 """
 
 from __future__ import annotations
@@ -108,12 +111,49 @@ def _proto_state(ring, newest, new, hc2, h_scale, emb_t, acc):  # noqa: ANN001, 
 
 
 @nb.njit(**_PROTO_JIT)
-def _proto_prepare(ring, oldest, old, acc):  # noqa: ANN001, ANN202
-    """The next window's older share (this window's newer ``k - 1`` observations), after the action."""
+def _proto_share(ring, first, old, acc):  # noqa: ANN001, ANN202
+    """``acc`` = the sums of the ``k - 1`` observations from slot ``first`` on (the ring's order) over ``old``."""
     k, w = ring.shape
     acc[:] = 0
-    for s in range(1, k):
-        _proto_dots(ring[(oldest + s) % k], old[(s - 1) * w:s * w], acc)
+    for s in range(k - 1):
+        _proto_dots(ring[(first + s) % k], old[s * w:(s + 1) * w], acc)
+
+
+@nb.njit(**_PROTO_JIT)
+def _proto_prepare(ring, oldest, old, acc):  # noqa: ANN001, ANN202
+    """The next window's older share (this window's newer ``k - 1`` observations), after the action."""
+    _proto_share(ring, oldest + 1, old, acc)
+
+
+@nb.njit(parallel=True, **_PROTO_JIT)
+def _proto_batch(rings, oldest, old, new, hc2, h_scale, emb_t, out):  # noqa: ANN001, ANN202
+    """The prototype's state of each row of a batch from its ring (``rings[r]``, oldest in slot ``oldest[r]``)."""
+    k = rings.shape[1]
+    for r in nb.prange(rings.shape[0]):
+        acc = np.empty(hc2.shape[0], hc2.dtype)
+        _proto_share(rings[r], oldest[r], old, acc)
+        out[r] = _proto_state(rings[r], (oldest[r] + k - 1) % k, new, hc2, h_scale, emb_t, acc)
+
+
+@nb.njit(parallel=True, **_JIT)
+def _proto_greedy(index, counts, kk, queried, k, values, x, scale, out):  # noqa: ANN001, ANN202
+    """Each row's first best queried action by the package's search and means (:func:`ppsr_ros._kernels._action_row`)
+    over ``index``'s arrays in their dtype."""
+    pts = index[0]
+    for r in nb.prange(x.shape[0]):
+        q = np.empty(x.shape[1], pts.dtype)
+        for c in range(x.shape[1]):
+            q[c] = x[r, c] / scale[c]
+        nn, take, dist = np.empty(k, np.intp), np.empty(k), np.empty(k, pts.dtype)
+        stack, gaps, buf = np.empty(_kernels._STACK, np.intp), np.empty(_kernels._STACK, pts.dtype), np.empty(
+            _kernels.LEAF, pts.dtype)
+        best, j_best = -np.inf, 0
+        for j in range(queried.shape[0]):
+            _kernels._action_row(index, counts, kk, queried[j], k, q, nn, take, dist, stack, gaps, buf)
+            v = _kernels._action_q(counts, kk, queried[j], k, values, nn, take)
+            if j == 0 or v > best:
+                best, j_best = v, j
+        out[r] = j_best
 
 
 @nb.njit(parallel=True, **_JIT)
@@ -205,11 +245,59 @@ def prototype(model: Any, policy: Policy, walk: np.ndarray, images: np.ndarray, 
     return parts
 
 
+def agreement(model: Any, policy: Policy, episodes: int) -> dict[str, Any]:
+    """What the float32 prototype would change: along the float64 evaluation's own trajectories (``episodes``
+    starts of seed 0), each visited state's float32 state (:func:`_proto_batch`, from the tracker's ring) and
+    its greedy action (:func:`_proto_greedy`, float32 points and boxes) against the float64 greedy action
+    at the same state (before exploration and the memory of visited states). Open loop: a differing action
+    would change the rest of that episode."""
+    from ppsr_ros.evaluation import evaluate_agent
+
+    f4 = np.float32
+    tracker = StateTracker.from_model(model, 'window')
+    width, k_hist = tracker._width, tracker.k
+    look, values = policy._lookup('allowed')
+    index = tuple(a.astype(f4) if a.dtype == np.float64 else a for a in look.index.arrays)
+    old = np.ascontiguousarray(tracker._hct[:(k_hist - 1) * width], f4)
+    new = np.ascontiguousarray(tracker._hct[(k_hist - 1) * width:], f4)
+    hc2, emb_t, h_scale = tracker._hc2.astype(f4), np.ascontiguousarray(tracker._emb_t.T, f4), f4(tracker._h_scale)
+    seen: dict[str, Any] = {'states': 0, 'differ': 0, 'largest': 0.0}
+
+    class Watched(StateTracker):
+        def states(self, rows: np.ndarray | None = None) -> np.ndarray:
+            idx = np.arange(self.n) if rows is None else np.asarray(rows, np.intp)
+            seen['rings'] = (np.ascontiguousarray(self._obs[idx], f4), self._oldest[idx].copy())
+            return super().states(rows)
+
+    class Compared(Policy):
+        def act(self, beliefs: np.ndarray, **kw: Any) -> tuple[np.ndarray, np.ndarray]:
+            rings, oldest = seen.pop('rings')
+            x = np.empty((len(rings), emb_t.shape[0]), f4)
+            _proto_batch(rings, oldest, old, new, hc2, h_scale, emb_t, x)
+            greedy = np.empty(len(x), np.intp)
+            _proto_greedy(index, look.counts, look.kk, look.queried, look.k, values, x, look.scale, greedy)
+            seen['states'] += len(x)
+            seen['differ'] += int((greedy != self._q(beliefs, 'allowed')[1]).sum())
+            seen['largest'] = max(seen['largest'], float((np.abs(x - beliefs).max(1) / np.abs(beliefs).max(1)).max()))
+            return super().act(beliefs, **kw)
+
+    watched = Watched.from_model(model, 'window')
+    compared = Compared(**{f.name: getattr(policy, f.name) for f in dataclasses.fields(policy) if f.name != '_cache'})
+    world = model.meta['world']
+    from ppsr_ros.worlds import get_world
+
+    stats, _ = evaluate_agent('belief', policy=compared, tracker=watched, world=world,
+                              layout=model.meta.get('layout', 'paper'), episodes=episodes, seed=0,
+                              max_steps=get_world(world).max_steps)
+    return {**seen, 'episodes': episodes, 'mean_steps': float(stats.steps.mean())}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--model', default='')
     parser.add_argument('--steps', type=int, default=1200)
     parser.add_argument('--repeats', type=int, default=2)
+    parser.add_argument('--episodes', type=int, default=10_000, help="the float32 study's evaluation")
     parser.add_argument('--quick', action='store_true', help='a small model and few steps (CI)')
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as d:
@@ -257,6 +345,16 @@ def main() -> None:
                      'ratio_to_floor': med / floor, 'target': '<= 50 us median (the live target)',
                      'command': 'python benchmarks/live_options.py',
                      'stages_us': {p: statistics.median(r[p] for r in rs) for p in rs[0]}})
+    agree = agreement(model, base, 30 if args.quick else args.episodes)
+    share = agree['differ'] / max(agree['states'], 1)
+    rows.append({'figure': f"float32 prototype along the float64 evaluation's trajectories ({agree['episodes']} "
+                           f"episodes, {agree['states']} states): the greedy action differs at {agree['differ']} "
+                           f"({100 * share:.3f} %); largest relative difference of a state",
+                 'unit': 'relative', 'median': max(agree['largest'], 2.0**-24), 'floor': 2.0**-23,
+                 'floor_what': "float32's epsilon", 'ratio_to_floor': max(agree['largest'], 2.0**-24) / 2.0**-23,
+                 'target': '- (what float32 would change, for the live target)', 'differ': agree['differ'],
+                 'states': agree['states'], 'differ_share': share, 'mean_steps_float64': agree['mean_steps'],
+                 'command': 'python benchmarks/live_options.py'})
     write('live_options', rows)
 
 

@@ -35,6 +35,10 @@ def test_every_benchmark_runs_and_reports_against_its_floor(tmp_path: Path, smal
         assert {'figure', 'unit', 'median', 'floor', 'ratio_to_floor', 'target', 'command'} <= set(row)
         assert row['median'] > 0 and row['floor'] > 0
     assert (tmp_path / 'benchmarks.quick.md').read_text().count('\n| ') >= len(summary['rows'])
+    # the float32 prototype is the package's step in float32: its states near float64's, its choices nearly all
+    # the same along the evaluation's trajectories (a prototype summing the wrong centres would be far off)
+    f32 = next(r for r in summary['rows'] if r['figure'].startswith('float32 prototype along'))
+    assert f32['states'] > 100 and f32['median'] < 1e-3 and f32['differ_share'] < 0.05
 
 
 def test_the_benchmarks_own_model_is_a_planned_window_state_model(tmp_path: Path) -> None:
