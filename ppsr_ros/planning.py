@@ -91,8 +91,9 @@ class Visits:
     With radius 0 (the exact rule) keyed by episode id and the state's bytes (float64): the live runtime
     (one row) and the evaluation (a batch) see bit-for-bit the same states, so they remember alike. With
     a radius r > 0 each episode keeps its scaled states and the action taken at each, and a state's tried
-    actions are those taken within r of it (the same compiled rule, :func:`ppsr_ros._kernels.near_choose`,
-    for a live row and a batch's rows). ``revisits`` counts the steps that met a state their episode had
+    actions are those taken within r of it (the same compiled rule, :func:`ppsr_ros._kernels._near_row`, for a
+    live row, :func:`~ppsr_ros._kernels.near_choose_one`, and a batch's rows, :func:`~ppsr_ros._kernels.near_choose`).
+    ``revisits`` counts the steps that met a state their episode had
     been in (or near).
     """
 
