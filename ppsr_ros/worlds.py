@@ -208,7 +208,7 @@ def _room_labels(states: FloatArray) -> FloatArray:
 
 
 def _room_goal_in_view(obs: FloatArray) -> bool:
-    return room_world.is_goal(np.rint(obs * 255.0).astype(np.uint8))
+    return room_world.is_goal_scaled(obs)
 
 
 def _room_colour(traces: Any, step: int) -> dict[str, Any]:

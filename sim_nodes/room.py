@@ -60,6 +60,7 @@ __all__ = [
     'RoomWorld',
     'goal_mask',
     'is_goal',
+    'is_goal_scaled',
     'mean_colour',
     'rewards',
     'wrap_angle',
@@ -187,6 +188,31 @@ def is_goal(image: NDArray[np.uint8]) -> bool:
     flat = np.asarray(image).reshape(-1, 3)
     mean = flat.sum(axis=0, dtype=np.int64) / (flat.shape[0] * 255.0)
     return bool(_near(mean, COLOURS['blue']))
+
+
+def is_goal_scaled(obs: NDArray[np.float64]) -> bool:
+    """:func:`is_goal` of one image given as its bytes over 255 (flat float64, as the runtime's decoder and the
+    learner see it), with the same exact result: each value rounded back to its byte, the channel sums exact
+    integers, then :func:`is_goal`'s division, distance and test in its order, in one compiled call (about 1
+    against 11 us through ``np.rint``, the cast and :func:`is_goal`; the runtime tests every live image).
+    """
+    obs = np.ascontiguousarray(obs, dtype=np.float64).reshape(-1)
+    if obs.size % 3:
+        raise ValueError(f'{obs.size} values are not whole RGB pixels')
+    return bool(_goal_scaled(obs, np.array(COLOURS['blue']), GOAL_DISTANCE))
+
+
+@nb.njit(cache=True, nogil=True)
+def _goal_scaled(obs, colour, limit):  # noqa: ANN001, ANN202
+    n = obs.shape[0] // 3
+    s0, s1, s2 = 0, 0, 0
+    for i in range(n):  # a byte: what np.rint and the cast to uint8 give (bytes over 255 round back exactly)
+        s0 += np.int64(np.rint(obs[3 * i] * 255.0)) & 0xFF
+        s1 += np.int64(np.rint(obs[3 * i + 1] * 255.0)) & 0xFF
+        s2 += np.int64(np.rint(obs[3 * i + 2] * 255.0)) & 0xFF
+    scale = n * 255.0
+    d0, d1, d2 = s0 / scale - colour[0], s1 / scale - colour[1], s2 / scale - colour[2]
+    return np.sqrt(0.0 + d0 * d0 + d1 * d1 + d2 * d2) <= limit
 
 
 def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bool_]

@@ -7,7 +7,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_nodes.room import COLOURS, MARGIN, ROOM_SIZE, RoomEnv, RoomWorld, goal_mask, is_goal, mean_colour
+from sim_nodes.room import (
+    COLOURS,
+    MARGIN,
+    ROOM_SIZE,
+    RoomEnv,
+    RoomWorld,
+    goal_mask,
+    is_goal,
+    is_goal_scaled,
+    mean_colour,
+)
 
 RGB = {
     'red': (255, 0, 0), 'green': (0, 255, 0), 'blue': (0, 0, 255),
@@ -159,6 +169,19 @@ def test_goal_is_facing_blue_wall_up_close() -> None:
     hits = goal_mask(noisy)
     assert 0.1 < hits.mean() < 0.9
     assert [is_goal(im.reshape(-1)) for im in noisy] == hits.tolist()
+    # the runtime's test on an image as its bytes over 255 (the decoder's values): the same answers, and at the
+    # boundary too (blue sums whose mean lies within a rounding of the goal distance: 204 and 205 a pixel, and
+    # one byte more or less in one pixel)
+    assert [is_goal_scaled(im.reshape(-1) / 255.0) for im in noisy] == hits.tolist()
+    assert [is_goal_scaled(im.reshape(-1) / 255.0) for im in images] == goal_mask(images).tolist()
+    edge = np.zeros((6, 10, 10, 3), np.uint8)
+    edge[:, :, :, 2] = [[[204]], [[205]], [[203]], [[204]], [[204]], [[255]]]
+    edge[3, 0, 0, 2], edge[4, 0, 0, 2] = 203, 205
+    edge[5, :, :, 0] = 51  # red 0.2 away along another axis
+    assert [is_goal_scaled(im.reshape(-1) / 255.0) for im in edge] == goal_mask(edge).tolist()
+    assert goal_mask(edge).any() and not goal_mask(edge).all()
+    with pytest.raises(ValueError, match='whole RGB pixels'):
+        is_goal_scaled(np.zeros(301))
 
 
 def test_seeded_envs_repeat_and_bad_input_is_refused() -> None:
