@@ -183,23 +183,35 @@ def is_goal(image: NDArray[np.uint8]) -> bool:
     """``goal_mask`` of one ``(10, 10, 3)`` (or flat) uint8 image, with the same exact result.
 
     The runtime checks every live image; this skips the batch machinery (~3 us against ~15 us).
-    The channel sums are exact integers here too, divided once by the same number.
+    The channel sums are exact integers here too, divided once by the same number (:func:`_near_sums`).
     """
     flat = np.asarray(image).reshape(-1, 3)
-    mean = flat.sum(axis=0, dtype=np.int64) / (flat.shape[0] * 255.0)
-    return bool(_near(mean, COLOURS['blue']))
+    sums = flat.sum(axis=0, dtype=np.int64)
+    return bool(_near_sums(sums[0], sums[1], sums[2], flat.shape[0], _BLUE, GOAL_DISTANCE))
 
 
 def is_goal_scaled(obs: NDArray[np.float64]) -> bool:
     """:func:`is_goal` of one image given as its bytes over 255 (flat float64, as the runtime's decoder and the
     learner see it), with the same exact result: each value rounded back to its byte, the channel sums exact
-    integers, then :func:`is_goal`'s division, distance and test in its order, in one compiled call (about 1
-    against 11 us through ``np.rint``, the cast and :func:`is_goal`; the runtime tests every live image).
+    integers, then the same test (:func:`_near_sums`), in one compiled call (about 2 against 11 us through
+    ``np.rint``, the cast and :func:`is_goal`; the runtime tests every live image).
     """
     obs = np.ascontiguousarray(obs, dtype=np.float64).reshape(-1)
     if obs.size % 3:
         raise ValueError(f'{obs.size} values are not whole RGB pixels')
-    return bool(_goal_scaled(obs, np.array(COLOURS['blue']), GOAL_DISTANCE))
+    return bool(_goal_scaled(obs, _BLUE, GOAL_DISTANCE))
+
+
+_BLUE = np.array(COLOURS['blue'])
+
+
+@nb.njit(cache=True, nogil=True)
+def _near_sums(s0, s1, s2, pixels, colour, limit):  # noqa: ANN001, ANN202
+    """One image's test from its exact channel sums: :func:`_near` of their mean, in its order (each difference
+    squared and summed in channel order, the root against ``limit``)."""
+    scale = pixels * 255.0
+    d0, d1, d2 = s0 / scale - colour[0], s1 / scale - colour[1], s2 / scale - colour[2]
+    return np.sqrt(0.0 + d0 * d0 + d1 * d1 + d2 * d2) <= limit
 
 
 @nb.njit(cache=True, nogil=True)
@@ -210,9 +222,7 @@ def _goal_scaled(obs, colour, limit):  # noqa: ANN001, ANN202
         s0 += np.int64(np.rint(obs[3 * i] * 255.0)) & 0xFF
         s1 += np.int64(np.rint(obs[3 * i + 1] * 255.0)) & 0xFF
         s2 += np.int64(np.rint(obs[3 * i + 2] * 255.0)) & 0xFF
-    scale = n * 255.0
-    d0, d1, d2 = s0 / scale - colour[0], s1 / scale - colour[1], s2 / scale - colour[2]
-    return np.sqrt(0.0 + d0 * d0 + d1 * d1 + d2 * d2) <= limit
+    return _near_sums(s0, s1, s2, n, colour, limit)
 
 
 def rewards(world: RoomWorld, images: NDArray[np.uint8], collided: NDArray[np.bool_]
