@@ -6,9 +6,10 @@ This process plays the simulator: it answers each ``action`` with the image the 
 renders after that action (``RoomEnv``, stepped here, so the beliefs stay where the model puts them),
 stamped with the action's stamp as room_sim does, and measures the time from publishing that image
 to receiving the next action. The floor, in the same run: a bare echo node (a separate process) that answers an image
-with an ``Action`` at once, same topics and QoS. Both run at once and take turns, one step each
-(who goes first alternates), so that the machine's drifts -- large on a shared 2-core VM -- hit
-both alike.
+with an ``Action`` at once, same topics and QoS. Beside the runtime at its defaults, a second one with
+``lookup_threads:=0`` (the look-up's actions over all cores): what the parameter buys. All run at once and
+take turns, one step each (who goes first rotates), so that the machine's drifts -- large on a shared
+2-core VM -- hit them alike.
 """
 
 from __future__ import annotations
@@ -123,8 +124,15 @@ class Subject:
         self.log.close()
 
 
-def measure(steps: int, model: str, workdir: Path) -> tuple[list[float], list[float]]:
-    """Echo and runtime latencies (s), warm-up dropped, measured in turns."""
+def _runtime(ns: str, model: str, steps: int, threads: int) -> list[str]:
+    return [sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', f'__ns:={ns}', '-p', f'model:={model}',
+            '-p', 'episodes:=1', '-p', f'max_steps:={2 * steps + 100}', '-p', 'stop_at_goal:=false', '-p',
+            f'lookup_threads:={threads}']
+
+
+def measure(steps: int, model: str, workdir: Path) -> dict[str, list[float]]:
+    """Latencies (s) of the echo node and of the runtime (its default ``lookup_threads``, and all cores), warm-up
+    dropped, measured in turns (who goes first rotates)."""
     import rclpy
 
     context = rclpy.Context()
@@ -132,28 +140,33 @@ def measure(steps: int, model: str, workdir: Path) -> tuple[list[float], list[fl
     node = rclpy.create_node('bench_sim', context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    subjects: list[Subject] = []
+    subjects: dict[str, Subject] = {}
     try:
-        subjects.append(Subject(node, '/bench_echo', [sys.executable, '-c', ECHO.format(ns='/bench_echo')], False,
-                                workdir / 'echo.log'))
-        subjects.append(Subject(node, '/bench_rt', [
-            sys.executable, '-m', 'ppsr_ros.runtime_node', '--ros-args', '-r', '__ns:=/bench_rt', '-p',
-            f'model:={model}', '-p', 'episodes:=1', '-p', f'max_steps:={2 * steps + 100}', '-p',
-            'stop_at_goal:=false'], True, workdir / 'runtime.log'))
+        subjects['echo'] = Subject(node, '/bench_echo', [sys.executable, '-c', ECHO.format(ns='/bench_echo')],
+                                   False, workdir / 'echo.log')
+        for name, ns, threads in (('runtime', '/bench_rt', 1), ('runtime_all', '/bench_rt_all', 0)):
+            subjects[name] = Subject(node, ns, _runtime(ns, model, steps, threads), True, workdir / f'{name}.log')
         deadline = time.monotonic() + 30
-        while not all(s.ready() for s in subjects) and time.monotonic() < deadline:
+        while not all(s.ready() for s in subjects.values()) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         time.sleep(0.5)
-        echo, runtime = subjects
-        # the runtime's first image carries the stamp its reset's answer announced (set in _on_reset)
+        turn = list(subjects.values())
+        # each runtime's first image carries the stamp its reset's answer announced (set in _on_reset)
         for i in range(steps + 20):
-            if not all(s.step(executor) for s in (subjects if i % 2 == 0 else subjects[::-1])):
+            first = i % len(turn)
+            if not all(s.step(executor) for s in turn[first:] + turn[:first]):
                 break
     finally:
-        for s in subjects:
+        for s in subjects.values():
             s.stop()
         rclpy.try_shutdown(context=context)
-    return echo.latencies[20:], runtime.latencies[20:]
+    return {name: s.latencies[20:] for name, s in subjects.items()}
+
+
+def _inside(log: Path) -> dict[str, float]:
+    """The node's own account of where its time goes (printed when it stops)."""
+    report = [line for line in log.read_text().splitlines() if line.startswith('belief_runtime stopped: ')]
+    return json.loads(report[-1].split(': ', 1)[1]).get('median_us', {}) if report else {}
 
 
 def main() -> None:
@@ -170,22 +183,23 @@ def main() -> None:
         if not model:
             model = str(Path(d) / 'm.npz')
             bench_model(Path(model), quick=args.quick)
-        echo, runtime = measure(steps, model, Path(d))
-        # the node's own account of where its time goes (printed when it stops)
-        report = [line for line in (Path(d) / 'runtime.log').read_text().splitlines()
-                  if line.startswith('belief_runtime stopped: ')]
-        inside = json.loads(report[-1].split(': ', 1)[1]).get('median_us', {}) if report else {}
-    ms = lambda v: [x * 1e3 for x in v]  # noqa: E731
-    e, r = ms(echo), ms(runtime)
-    write('runtime_latency', [{
-        'figure': 'belief_runtime: image published -> action received, separate processes, loopback',
-        'unit': 'ms', 'median': statistics.median(r), 'p99': float(np.percentile(r, 99)),
-        'spread': [float(np.percentile(r, 5)), float(np.percentile(r, 95))], 'samples': len(r),
-        'floor': statistics.median(e), 'floor_p99': float(np.percentile(e, 99)),
-        'floor_what': 'bare echo node (image in, Action out) in a separate process',
-        'ratio_to_floor': statistics.median(r) / statistics.median(e),
-        'target': '<= 1.5 x the echo node, p99 <= 5 ms', 'command': 'python benchmarks/runtime_latency.py',
-        'stages_us': inside}])
+        got = measure(steps, model, Path(d))
+        inside = {name: _inside(Path(d) / f'{name}.log') for name in ('runtime', 'runtime_all')}
+    e = [x * 1e3 for x in got['echo']]
+    rows = []
+    for name, figure in (('runtime', 'belief_runtime: image published -> action received, separate processes, '
+                                     'loopback'),
+                         ('runtime_all', 'belief_runtime, lookup_threads 0 (the look-up on all cores)')):
+        r = [x * 1e3 for x in got[name]]
+        rows.append({
+            'figure': figure, 'unit': 'ms', 'median': statistics.median(r), 'p99': float(np.percentile(r, 99)),
+            'spread': [float(np.percentile(r, 5)), float(np.percentile(r, 95))], 'samples': len(r),
+            'floor': statistics.median(e), 'floor_p99': float(np.percentile(e, 99)),
+            'floor_what': 'bare echo node (image in, Action out) in a separate process',
+            'ratio_to_floor': statistics.median(r) / statistics.median(e),
+            'target': '<= 1.5 x the echo node, p99 <= 5 ms' if name == 'runtime' else '(what the parameter buys)',
+            'command': 'python benchmarks/runtime_latency.py', 'stages_us': inside[name]})
+    write('runtime_latency', rows)
 
 
 if __name__ == '__main__':

@@ -12,4 +12,5 @@
     observation_timeout: 1.0   # seconds to wait for the observation of an action before asking again (> 0)
     observation_retries: 3     # times an action is sent again before the episode ends as failed (>= 0)
     seed: 0                    # exploration draws of a model that explores: episode i, step t as start i of an evaluation with this seed (>= 0)
+    lookup_threads: 1          # threads the policy look-up's actions are searched on; 0: all cores (>= 0; the same actions whatever the count)
     autostart: true            # configure and activate at start; false: wait for the lifecycle services (managed node)

@@ -1039,6 +1039,15 @@ class Index:
         self.n = len(points)
 
 
+def use_threads(n: int) -> int:
+    """Spread this thread's compiled loops (a live look-up's actions: :func:`q_one`) over ``n`` threads (0: all of
+    numba's, ``NUMBA_NUM_THREADS``; more than that: that many), from now on; returns how many. Numba's count is
+    the calling thread's own; the results do not depend on it."""
+    threads = config.NUMBA_NUM_THREADS if n <= 0 else min(int(n), config.NUMBA_NUM_THREADS)
+    nb.set_num_threads(threads)
+    return threads
+
+
 def one_call(index: Index, queried: np.ndarray) -> bool:
     """Whether one belief's look-up is :func:`q_one` (its actions over the threads): from ``_SPLIT_ACTIONS`` points,
     and more than one action; a smaller one is :func:`q_values`' serial search."""

@@ -50,6 +50,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
+from ppsr_ros import _kernels
 from ppsr_ros.diagnostics import Diagnostics
 from ppsr_ros.errors import ModelError, PpsrError
 from ppsr_ros.model import load_model
@@ -84,7 +85,8 @@ class RuntimeNode(LifecycleNode):
     and a recorder; 0 = at once), ``observation_timeout`` (s, 1.0) and ``observation_retries`` (3):
     how long an action's observation may take before the action is sent again, and how often;
     ``seed`` (0: the exploration draws of a policy that explores, episode ``i`` of the run at step ``t``
-    as start ``i`` of an evaluation with this seed);
+    as start ``i`` of an evaluation with this seed); ``lookup_threads`` (1: the threads the policy look-up's
+    actions are searched on, 0 = all cores; the actions are the same whatever the count);
     ``autostart`` (true: configure and activate at once, as a plain node would start).
 
     Lifecycle: *configure* loads and checks the model, compiles the kernels and creates the topics and
@@ -112,12 +114,15 @@ class RuntimeNode(LifecycleNode):
                 'times an action is sent again before the episode ends as failed', low=0)
         declare(self, 'seed', 0, "seed of the exploration draws (a model whose policy explores): episode i of this "
                 "run, step t draws as start i of an evaluation with this seed", low=0)
+        declare(self, 'lookup_threads', 1, "threads a policy look-up's actions are searched on (0: all cores; the "
+                'same actions whatever the count)', low=0)
         declare(self, 'autostart', True, AUTOSTART)
         self.path = str(self.get_parameter('model').value)
         self.seed = int(self.get_parameter('seed').value)
         if not self.path:
             raise PpsrError('parameter model (the model file) is required')
         self.episodes = int(self.get_parameter('episodes').value)
+        self.lookup_threads = int(self.get_parameter('lookup_threads').value)
         self.max_steps = int(self.get_parameter('max_steps').value)
         self.stop_at_goal = bool(self.get_parameter('stop_at_goal').value)
         self.reset_timeout = float(self.get_parameter('reset_timeout').value)
@@ -209,7 +214,8 @@ class RuntimeNode(LifecycleNode):
         self.get_logger().info(f'model {self.path} ({self.model.meta["method"]}, d = {self.model.meta["dim"]}, '
                                f'id {self.model_id}) for the {self.world} world; state {self.model.state_kind}, '
                                f'explore {self.policy.explore:g}, '
-                               f'revisit {revisit_label(self.policy.meta())}')
+                               f'revisit {revisit_label(self.policy.meta())}, '
+                               f'look-up threads {self.lookup_threads or "all"}')
         return super().on_configure(state)
 
     def _load(self) -> None:
@@ -450,6 +456,9 @@ class RuntimeNode(LifecycleNode):
 
     # -- the worker: filter, decide, publish --------------------------------------------------------
     def _work_loop(self) -> None:
+        # the look-up on this thread alone by default: with the simulator on the same cores, a second core woken
+        # for each image's searches costs more than it saves (benchmarks/runtime_latency.py; README: Benchmarks)
+        _kernels.use_threads(self.lookup_threads)
         while True:
             item = self._work.get()
             if item is None:

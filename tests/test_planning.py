@@ -244,6 +244,40 @@ def test_a_live_row_acts_as_its_batch_row_bit_for_bit() -> None:
         policy.act(x.reshape(3, 1))
 
 
+def test_the_live_look_up_on_one_thread_acts_as_on_all() -> None:
+    """``belief_runtime``'s ``lookup_threads``: a live row's look-up on one thread (a thread of its own, as the
+    node's worker) gives the same actions and values as on all threads, bit for bit; 0 means all, and a
+    count over numba's is numba's."""
+    import threading
+
+    import numba
+
+    from ppsr_ros import _kernels
+
+    rng = np.random.default_rng(9)
+    n = 20000
+    policy = Policy(rng.normal(size=(n, 3)), rng.integers(0, 4, size=n), rng.normal(size=n), np.full(3, 0.5),
+                    np.arange(4), 4, 7, 0.9, 1e-3, 1, True, 0.0)
+    states = [np.ascontiguousarray(rng.normal(size=(1, 3))) for _ in range(40)]
+    assert policy._one(states[0]) is not None  # the live kernel, whose actions are spread over the threads
+    want = [policy.act(x) for x in states]
+    seen: dict[str, object] = {}
+
+    def on_one_thread() -> None:
+        seen['counts'] = [_kernels.use_threads(1)]
+        seen['used'] = numba.get_num_threads()
+        seen['got'] = [policy.act(x) for x in states]
+        seen['counts'] += [_kernels.use_threads(0), _kernels.use_threads(10**6)]
+
+    worker = threading.Thread(target=on_one_thread)
+    worker.start()
+    worker.join(timeout=60)
+    assert seen['used'] == 1
+    assert seen['counts'] == [1, numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS]
+    for (a, v), (b, w) in zip(want, seen['got'], strict=True):  # type: ignore[arg-type]
+        assert a.tolist() == b.tolist() and v.tolist() == w.tolist()
+
+
 def test_a_revisited_state_takes_the_best_action_not_yet_taken_there() -> None:
     """``revisit='next'``: at a state its episode has been in, a step takes the best-valued allowed action not
     yet taken there (the first of equal values); once all have been taken, as on a first visit. Each
