@@ -2,7 +2,8 @@
 #
 #   make setup   create/reuse .venv, install the pinned requirements, build ppsr_msgs into it,
 #                install ppsr_ros (editable)
-#   make test    setup + the whole test suite, DDS confined to loopback on a domain of the run's own
+#   make test    setup + the whole test suite (two workers, PYTEST_WORKERS), DDS confined to loopback on domains of
+#                the run's own
 #   make bench   every script under benchmarks/ -> results/benchmarks.json and .md (MODEL=m.npz: your model's
 #                live step, latency and evaluation)
 #   make demo    record, learn, plan, evaluate and drive the robot live (PRESET=default|paper|tiny)
@@ -24,6 +25,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
 PYTEST_ARGS ?=
+# the test files over this many pytest-xdist workers, a file at a time (its module fixtures built once); 0: in this process
+PYTEST_WORKERS ?= 2
 PRESET ?= default
 
 .PHONY: setup test lint demo bench clean-venv
@@ -56,7 +59,7 @@ $(VENV)/.stamp-pkg: $(PKG_SRC) $(VENV)/.stamp-msgs
 
 test: setup
 	@echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$$ROS_AUTOMATIC_DISCOVERY_RANGE"
-	$(VPY) -m pytest $(PYTEST_ARGS)
+	$(VPY) -m pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 demo: setup
 	$(VPY) -m ppsr_ros.demo --preset $(PRESET)

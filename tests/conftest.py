@@ -7,7 +7,8 @@
   ``processes`` fixture, which always stops them (SIGINT, then SIGTERM, then SIGKILL, each with a
   deadline), even when the test fails.
 
-DDS stays on loopback, on the run's own domain (set by ``make test``; chosen here otherwise).
+DDS stays on loopback, on the run's own domain (set by ``make test``; chosen here otherwise); ``make test``'s
+workers (pytest-xdist, a test file each at a time) take that domain and the ones after it, one each.
 """
 
 from __future__ import annotations
@@ -27,6 +28,13 @@ import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))
+if os.environ.get('PYTEST_XDIST_WORKER', '').startswith('gw'):  # make test's workers (pytest-xdist): a domain each
+    _worker = int(os.environ['PYTEST_XDIST_WORKER'][2:])
+    os.environ['ROS_DOMAIN_ID'] = str((int(os.environ['ROS_DOMAIN_ID']) - 1 + _worker) % 100 + 1)
+# numba's OpenMP threads sleep when a loop is done instead of spinning for it (GNU OpenMP's default): with two
+# workers and their nodes on 2 cores, the spinning took cores the others waited for (make test in 5 min 11 s
+# of which 7 min 54 s of CPU, against 5 min 56 s and 9 min 34 s spinning); the nodes the tests start inherit it
+os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
 # solved optimum start sets go to a folder of this run, not the user's cache
 os.environ['PPSR_CACHE_DIR'] = tempfile.mkdtemp(prefix='ppsr-test-cache-')
 atexit.register(shutil.rmtree, os.environ['PPSR_CACHE_DIR'], True)
