@@ -16,6 +16,10 @@ pytestmark = [pytest.mark.slow, pytest.mark.topic]
 NODES = {'room_sim': 'room_sim', 'pen_sim': 'pen_sim', 'explorer': 'explorer', 'recorder': 'recorder',
          'belief_runtime': 'belief_runtime'}
 TOOLS = ['ppsr']
+# a topic a node makes only once it has started: belief_runtime's configure compiles its kernels first (this
+# install's numba cache starts empty), and a SIGINT during that compile is taken only when it ends, its
+# KeyboardInterrupt dropped by llvmlite's ctypes callbacks (a fresh-clone run stopped it 10 s into the compile)
+READY = {'belief_runtime': 'action'}
 
 
 @pytest.fixture(scope='module')
@@ -103,8 +107,12 @@ def test_nodes_start_and_stop_cleanly(workspace: Path, exe: str, executor, proce
                            env={k: env[k] for k in ('AMENT_PREFIX_PATH', 'PYTHONPATH', 'LD_LIBRARY_PATH')})
     probe = rclpy.create_node('layout_probe', context=executor.context)
     executor.add_node(probe)
-    up = spin_until(executor, lambda: (NODES[exe], ns) in probe.get_node_names_and_namespaces()
-                    or proc.poll() is not None, timeout=120.0)  # a deadline, not a wait: busy cores start nodes slowly
+    def started() -> bool:
+        return (NODES[exe], ns) in probe.get_node_names_and_namespaces() and (
+            exe not in READY or probe.count_publishers(f'{ns}/{READY[exe]}') > 0)
+
+    up = spin_until(executor, lambda: started() or proc.poll() is not None,
+                    timeout=120.0)  # a deadline, not a wait: busy cores start nodes slowly
     assert up and proc.poll() is None, processes.log(proc)
     assert processes.stop(proc, signal.SIGINT) == 0, processes.log(proc)
     assert wait_for(lambda: proc.poll() is not None, 1.0)
