@@ -58,7 +58,17 @@ def test_room_pose_markers_and_estimate(small_room_model: Path, executor, proces
         have = {stamp(a) for a in got['action']} & {stamp(b) for b in got['belief']}
         return sum(stamp(e) in have for e in got['estimate'])
 
-    assert spin_until(executor, lambda: matched() >= 20, 120.0), \
+    def truths() -> int:  # poses whose ground truth (another topic, the same stamp) has come too
+        have = {stamp(g) for g in got['gt']}
+        return sum(stamp(p) in have for p in got['pose'])
+
+    def acted() -> bool:  # each estimate's action has come too (another topic: it can be a message behind)
+        actions = {stamp(a) for a in got['action']}
+        return bool(actions) and all(stamp(e) in actions for e in got['estimate'] if stamp(e) >= min(actions))
+
+    # wait for all three at once: under load one topic's latest message lags another's (a run under two busy
+    # loops saw 19 poses with their truth when 20 estimates had come)
+    assert spin_until(executor, lambda: matched() >= 20 and truths() >= 20 and acted(), 120.0), \
         ({k: len(v) for k, v in got.items()}, processes.log(runtime))
 
     # the true pose is the ground truth's state, with the same stamp
