@@ -157,6 +157,7 @@ class RuntimeNode(LifecycleNode):
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._reset_episode_state()
+        self.threads_used = 0     # the look-up's threads, as the worker set them (0: no worker yet)
         self._visits = Visits()   # the states this episode has been in, for a policy with revisit 'next' (worker only)
         # (hand-off to the worker, filter + look-up, building and publishing the action, preparing the next
         # state once the action is out) in seconds, for the stop report
@@ -458,7 +459,7 @@ class RuntimeNode(LifecycleNode):
     def _work_loop(self) -> None:
         # the look-up on this thread alone by default: with the simulator on the same cores, a second core woken
         # for each image's searches costs more than it saves (benchmarks/runtime_latency.py; README: Benchmarks)
-        _kernels.use_threads(self.lookup_threads)
+        self.threads_used = _kernels.use_threads(self.lookup_threads)
         while True:
             item = self._work.get()
             if item is None:
@@ -530,7 +531,7 @@ class RuntimeNode(LifecycleNode):
         out: dict[str, Any] = {'lifecycle': lifecycle_label(self), 'episodes': self.done_episodes,
                                'actions': self.actions_sent, 'rejected': dict(self.rejected),
                                'diverged': self.diverged, 'resent': self.resent, 'timed_out': self.timed_out,
-                               'revisits': self._visits.revisits}
+                               'revisits': self._visits.revisits, 'lookup_threads': self.threads_used}
         filt = self.filter
         if filt is not None:
             out['filter_resets'] = filt.resets

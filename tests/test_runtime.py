@@ -198,6 +198,7 @@ def test_bad_input_is_rejected_and_never_acted_on(model_path: Path, executor, pr
     import json
 
     rejected = json.loads(report)['rejected']
+    assert json.loads(report)['lookup_threads'] == 1  # the default: the look-up on the worker's thread alone
     # the flood is partly dropped by the sensor-data QoS (keep last 5) before it reaches the node;
     # every one that does arrive is rejected
     assert rejected['encoding'] >= 2 and rejected['size'] >= 1 and rejected['stamp'] >= 2, rejected
@@ -218,7 +219,7 @@ def test_a_lost_observation_is_asked_for_again_then_the_episode_ends(model_path:
     first = RoomWorld().render(np.array([[22.5, 30.0, 1.0]]))[0].tobytes()
     starts = np.array([[22.5, 30.0, 1.0]] * 2)
     runtime = processes.start('belief_runtime', *_runtime_args(ns, model_path, starts, 1, observation_timeout=0.3,
-                                                               observation_retries=2))
+                                                               observation_retries=2, lookup_threads=0))
     sent = 0
     while sent < 2:  # answer each reset with its first image only
         assert spin_until(executor, lambda s=sent: len(announced) > s and image_pub.get_subscription_count() > 0,
@@ -240,3 +241,6 @@ def test_a_lost_observation_is_asked_for_again_then_the_episode_ends(model_path:
     log = processes.log(runtime)
     report = json.loads(log[log.index('belief_runtime stopped: '):].split(': ', 1)[1].splitlines()[0])
     assert (report['episodes'], report['resent'], report['timed_out']) == (2, 4, 2), report
+    import numba
+
+    assert report['lookup_threads'] == numba.config.NUMBA_NUM_THREADS  # 0: all of numba's threads
