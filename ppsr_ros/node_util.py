@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -162,6 +164,35 @@ def try_shutdown() -> None:
             raise
 
 
+class _Interrupted:
+    """Whether a SIGINT reached this process, recorded by a Python handler that then raises as the default does.
+
+    rclpy's own handler (installed by ``rclpy.init``) chains to the Python one. Its ``KeyboardInterrupt`` can
+    land where C++ code turns it into another exception: in the ``EventsExecutor``, a SIGINT while pybind11
+    converts a message for a subscription's callback comes out of ``spin_once`` as ``RuntimeError: Unable to
+    convert call argument '0' to Python object`` (2 of 40 Ctrl-Cs of a node under a flood of messages; 0 of
+    150 with this flag), and the context may not be shut down yet when that is seen. This flag is how that
+    error is known for a stop.
+    """
+
+    def __init__(self) -> None:
+        self.set = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _Interrupted:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.set = True
+        raise KeyboardInterrupt
+
+
 def run_node(factory: Callable[[], N], args: list[str] | None = None,
              finished: Callable[[N], bool] | None = None,
              on_exit: Callable[[N], int] | None = None, *, events: bool = False) -> int:
@@ -180,35 +211,41 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     Returns:
         The process exit code: 0 on a clean stop, 1 when the node could not be built.
     """
-    rclpy.init(args=args)
-    code = 0
-    node: N | None = None
-    try:
+    with _Interrupted() as interrupted:
+        rclpy.init(args=args)
+
+        def running() -> bool:  # (else the error at hand came from a stop: a clean exit)
+            return rclpy.ok() and not interrupted.set
+
+        code = 0
+        node: N | None = None
         try:
-            node = factory()
-            executor = EventsExecutor() if events else SingleThreadedExecutor()
-            executor.add_node(node)
-            while rclpy.ok() and not (finished is not None and finished(node)):
-                executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
+            try:
+                node = factory()
+                executor = EventsExecutor() if events else SingleThreadedExecutor()
+                executor.add_node(node)
+                while rclpy.ok() and not (finished is not None and finished(node)):
+                    executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
+            except PpsrError as exc:  # invalid parameters: one line, non-zero exit
+                if running():  # (else a SIGINT shut the context down while the node was starting)
+                    print(f'error: {exc}', file=sys.stderr)
+                    code = 1
+            except Exception:
+                # a SIGINT while the node was still being built shuts the context down under it, and rcl then
+                # refuses to create the rest (e.g. 'rcl node's context is invalid'); one during spin_once can
+                # come out as another error (see _Interrupted): both are a clean stop
+                if running():
+                    raise
+        except KeyboardInterrupt:
+            # the same SIGINT's KeyboardInterrupt can land inside one of the handlers above (a CI run saw it
+            # in the rclpy.ok() after a node's construction failed under it): still a clean stop
             pass
-        except PpsrError as exc:  # invalid parameters: one line, non-zero exit
-            if rclpy.ok():  # (else a SIGINT shut the context down while the node was starting: a clean stop)
-                print(f'error: {exc}', file=sys.stderr)
-                code = 1
-        except Exception:
-            # a SIGINT while the node was still being built shuts the context down under it, and rcl then
-            # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop
-            if rclpy.ok():
-                raise
-    except KeyboardInterrupt:
-        # the same SIGINT's KeyboardInterrupt can land inside one of the handlers above (a CI run saw it
-        # in the rclpy.ok() after a node's construction failed under it): still a clean stop
-        pass
-    finally:
-        if node is not None:
-            if on_exit is not None:
-                code = on_exit(node) or code
-            node.destroy_node()
-        try_shutdown()
+        finally:
+            if node is not None:
+                if on_exit is not None:
+                    code = on_exit(node) or code
+                node.destroy_node()
+            try_shutdown()
     return code
