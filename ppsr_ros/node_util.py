@@ -170,8 +170,8 @@ class _Interrupted:
     rclpy's own handler (installed by ``rclpy.init``) chains to the Python one. Its ``KeyboardInterrupt`` can
     land where C++ code turns it into another exception: in the ``EventsExecutor``, a SIGINT while pybind11
     converts a message for a subscription's callback comes out of ``spin_once`` as ``RuntimeError: Unable to
-    convert call argument '0' to Python object`` (2 of 40 Ctrl-Cs of a node under a flood of messages; 0 of
-    150 with this flag), and the context may not be shut down yet when that is seen. This flag is how that
+    convert call argument '0' to Python object`` (6 of 260 Ctrl-Cs of a node under a flood of messages; 0 of
+    350 with this flag), and the context may not be shut down yet when that is seen. This flag is how that
     error is known for a stop.
     """
 
