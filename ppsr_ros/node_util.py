@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
 import rclpy
@@ -18,8 +19,8 @@ from rclpy.node import Node
 
 from ppsr_ros.errors import PpsrError
 
-__all__ = ['AUTOSTART', 'autostart', 'declare', 'import_type', 'lifecycle_label', 'pose_message', 'run_node',
-           'stamp_ns', 'time_from_ns', 'try_shutdown']
+__all__ = ['AUTOSTART', 'autostart', 'declare', 'import_type', 'interruptible', 'lifecycle_label', 'pose_message',
+           'run_node', 'stamp_ns', 'time_from_ns', 'try_shutdown']
 
 N = TypeVar('N', bound=Node)
 
@@ -164,32 +165,66 @@ def try_shutdown() -> None:
             raise
 
 
-class _Interrupted:
-    """Whether a SIGINT reached this process, recorded by a Python handler that then raises as the default does.
+class _Sigint:
+    """A SIGINT recorded, not raised: rclpy's own handler (installed by ``rclpy.init``, chaining to this one)
+    shuts the context down, and :func:`run_node`'s loop ends between callbacks.
 
-    rclpy's own handler (installed by ``rclpy.init``) chains to the Python one. Its ``KeyboardInterrupt`` can
-    land where C++ code turns it into another exception: in the ``EventsExecutor``, a SIGINT while pybind11
-    converts a message for a subscription's callback comes out of ``spin_once`` as ``RuntimeError: Unable to
-    convert call argument '0' to Python object`` (6 of 260 Ctrl-Cs of a node under a flood of messages; 0 of
-    350 with this flag), and the context may not be shut down yet when that is seen. This flag is how that
-    error is known for a stop.
+    Python's default handler raises ``KeyboardInterrupt`` at whatever bytecode runs next, and where that is
+    inside rclpy or C++ it breaks things other than the node: in the ``EventsExecutor``, a SIGINT while
+    pybind11 converted a message for a callback came out of ``spin_once`` as ``RuntimeError: Unable to
+    convert call argument '0' to Python object`` before the context was down (``belief_runtime`` exited 1 on
+    6 of 260 Ctrl-Cs of a flooded node, ``scripts/ctrl_c_sweep.py``); in the ``SingleThreadedExecutor`` one
+    that landed inside rclpy's ``Future.__init__`` left a ``Future`` whose ``__del__`` then raised
+    ``AttributeError`` (2 of 60); a callback (the recorder writing a message) can be cut anywhere. Only a
+    computation that asks for it, :func:`interruptible`, gets a ``KeyboardInterrupt``.
     """
 
     def __init__(self) -> None:
-        self.set = False
+        self.received = False
+        self.raising = 0  # > 0: inside interruptible(), the handler raises
         self._previous: Any = None
 
-    def __enter__(self) -> _Interrupted:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[None]:
+        self.received, self.raising = False, 0
+        if threading.current_thread() is not threading.main_thread():  # (signals reach the main thread only)
+            yield
+            return
+        self._previous = signal.signal(signal.SIGINT, self._handle)
+        try:
+            yield
+        finally:
+            if self._previous is not None:
+                signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
     def _handle(self, signum: int, frame: object) -> None:
-        self.set = True
+        self.received = True
+        if self.raising:
+            raise KeyboardInterrupt
+
+
+_SIGINT = _Sigint()
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """Let a SIGINT cut the computation inside short with ``KeyboardInterrupt``, where :func:`run_node`
+    otherwise only records it (a long one that creates no ROS entity: ``belief_runtime``'s model load and
+    first compile, 10 s and more on a cold numba cache).
+
+    A ``KeyboardInterrupt`` that lands in one of llvmlite's ctypes callbacks is dropped by them and the
+    compile goes on: it is raised again when the block ends, so a recorded SIGINT never lets the block's
+    caller go on as if none came.
+    """
+    if _SIGINT.received:
+        raise KeyboardInterrupt
+    _SIGINT.raising += 1
+    try:
+        yield
+    finally:
+        _SIGINT.raising -= 1
+    if _SIGINT.received:
         raise KeyboardInterrupt
 
 
@@ -197,6 +232,9 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
              finished: Callable[[N], bool] | None = None,
              on_exit: Callable[[N], int] | None = None, *, events: bool = False) -> int:
     """Own the executor of one node: spin until shutdown (SIGINT/SIGTERM) or ``finished(node)``.
+
+    A SIGINT is recorded, not raised (see :class:`_Sigint`): the callback at hand completes, and the loop
+    ends before the next one; only a block under :func:`interruptible` is cut short where it is.
 
     Args:
         factory: builds the node (after ``rclpy.init``).
@@ -211,11 +249,11 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
     Returns:
         The process exit code: 0 on a clean stop, 1 when the node could not be built.
     """
-    with _Interrupted() as interrupted:
+    with _SIGINT.installed():
         rclpy.init(args=args)
 
-        def running() -> bool:  # (else the error at hand came from a stop: a clean exit)
-            return rclpy.ok() and not interrupted.set
+        def running() -> bool:  # (else a stop was asked for, and an error at hand came from it: a clean exit)
+            return rclpy.ok() and not _SIGINT.received
 
         code = 0
         node: N | None = None
@@ -224,7 +262,7 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
                 node = factory()
                 executor = EventsExecutor() if events else SingleThreadedExecutor()
                 executor.add_node(node)
-                while rclpy.ok() and not (finished is not None and finished(node)):
+                while running() and not (finished is not None and finished(node)):
                     executor.spin_once(timeout_sec=0.1)
             except (KeyboardInterrupt, ExternalShutdownException):
                 pass
@@ -234,13 +272,13 @@ def run_node(factory: Callable[[], N], args: list[str] | None = None,
                     code = 1
             except Exception:
                 # a SIGINT while the node was still being built shuts the context down under it, and rcl then
-                # refuses to create the rest (e.g. 'rcl node's context is invalid'); one during spin_once can
-                # come out as another error (see _Interrupted): both are a clean stop
+                # refuses to create the rest (e.g. 'rcl node's context is invalid'): that is a clean stop
                 if running():
                     raise
         except KeyboardInterrupt:
-            # the same SIGINT's KeyboardInterrupt can land inside one of the handlers above (a CI run saw it
-            # in the rclpy.ok() after a node's construction failed under it): still a clean stop
+            # a KeyboardInterrupt (from interruptible(), or a SIGINT before the handler was in place) can land
+            # inside one of the handlers above (a CI run saw it in the rclpy.ok() after a node's construction
+            # failed under it): still a clean stop
             pass
         finally:
             if node is not None:

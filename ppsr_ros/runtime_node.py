@@ -59,6 +59,7 @@ from ppsr_ros.node_util import (
     autostart,
     declare,
     import_type,
+    interruptible,
     lifecycle_label,
     pose_message,
     run_node,
@@ -191,7 +192,8 @@ class RuntimeNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Load and check the model, compile the kernels, create the topics, the reset client and the worker."""
         try:
-            self._load()
+            with interruptible():  # a Ctrl-C cuts the load and the first compile short (they make no ROS entity)
+                self._load()
         except PpsrError as exc:
             self.failure = str(exc)
             self.model = self.filter = None

@@ -1,12 +1,14 @@
 """Ctrl-C a node at random moments while a flood of messages reaches it; count the stops that were not clean.
 
-    .venv/bin/python scripts/ctrl_c_sweep.py [--runs 100] [--events | --single]
+    .venv/bin/python scripts/ctrl_c_sweep.py [--runs 100] [--single] [--seed 0] [--logs]
 
 A publisher process sends ``std_msgs/String`` as fast as it can; each run starts a subscriber node under
 ``node_util.run_node`` (the ``EventsExecutor`` unless ``--single``), waits for its first message, waits a
 random 0–0.3 s and stops it through the supervisor (SIGINT, then SIGTERM, then SIGKILL). A clean stop exits
-0 with no traceback. Before ``run_node`` recorded its SIGINTs, 6 of 260 such stops exited 1 with pybind11's
-``RuntimeError: Unable to convert call argument '0' to Python object``; after, 0 of 350 (2026-12-24).
+0 with no traceback. When a SIGINT still raised ``KeyboardInterrupt`` wherever it landed, 6 of 260 such
+stops exited 1 with pybind11's ``RuntimeError: Unable to convert call argument '0' to Python object``, and
+with ``--single`` 2 of 60 printed a traceback from rclpy's ``Future.__del__`` (2026-12-24); for the figures
+since ``run_node`` records SIGINTs instead, see the README's *Reliability* history.
 The ROS traffic stays on this host, on a domain of its own (``ROS_DOMAIN_ID``, default 91).
 """
 
@@ -68,6 +70,7 @@ def main() -> int:
     parser.add_argument('--runs', type=int, default=100)
     parser.add_argument('--single', action='store_true', help='the SingleThreadedExecutor, not the EventsExecutor')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--logs', action='store_true', help="print an unclean stop's whole log, not its last line")
     parser.add_argument('--role', choices=['sweep', 'publisher', 'subscriber'], default='sweep',
                         help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args()
@@ -97,7 +100,7 @@ def main() -> int:
             if code != 0 or 'Traceback' in log or not first:
                 bad += 1
                 last = log.strip().splitlines()[-1:] or ['(no output)']
-                print(f'run {i}: exit {code}: {last[0]}', flush=True)
+                print(f'run {i}: exit {code}: {log if args.logs else last[0]}', flush=True)
     executor = 'SingleThreadedExecutor' if args.single else 'EventsExecutor'
     print(f'{bad} of {args.runs} stops were not clean ({executor})')
     return int(bad > 0)

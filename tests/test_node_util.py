@@ -1,8 +1,10 @@
-"""``node_util.try_shutdown`` and ``run_node``: a Ctrl-C that races a node's start or stop is a clean stop."""
+"""``node_util.try_shutdown``, ``run_node`` and ``interruptible``: a Ctrl-C that races a node's start, its
+callbacks or its stop is a clean stop."""
 
 from __future__ import annotations
 
 import signal
+from collections.abc import Callable
 
 import pytest
 import rclpy
@@ -75,51 +77,110 @@ def test_a_failed_start_with_the_context_running_is_raised() -> None:
     assert not rclpy.ok()
 
 
-def test_a_ctrl_c_that_cpp_turns_into_another_error_is_a_clean_stop(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The race a CI run met in ``belief_runtime``: a SIGINT while the ``EventsExecutor`` converts a message
-    for a callback comes out of ``spin_once`` as pybind11's ``RuntimeError`` (its ``KeyboardInterrupt`` is
-    dropped), before rclpy's signal thread has shut the context down. Here a callback takes a real SIGINT
-    and turns its ``KeyboardInterrupt`` into that error, with the context still up as it was in that run."""
+def _spin_one_callback(callback: Callable[[], None], events: bool = True) -> int:
+    """``run_node`` of a node whose 1 ms timer calls ``callback``; the process's SIGINT handler checked after."""
     from rclpy.node import Node
 
     before = signal.getsignal(signal.SIGINT)
-    seen = []
 
-    class Interrupted(Node):
+    class Timed(Node):
         def __init__(self) -> None:
-            super().__init__('interrupted')
-            self.create_timer(0.001, self.tick)
-
-        def tick(self) -> None:
-            monkeypatch.setattr(rclpy, 'ok', lambda **kwargs: True)  # the signal thread is not done yet
-            try:
-                signal.raise_signal(signal.SIGINT)
-                for _ in range(10_000_000):  # the handler's KeyboardInterrupt lands here, at once
-                    pass
-            except KeyboardInterrupt:
-                seen.append(True)
-                raise RuntimeError("Unable to convert call argument '0' to Python object") from None
+            super().__init__('timed')
+            self.create_timer(0.001, callback)
 
     try:
-        code = node_util.run_node(Interrupted, [], events=True)
+        code = node_util.run_node(Timed, [], events=events)
     except KeyboardInterrupt:  # caught here, or it would stop the whole test session
         pytest.fail('the KeyboardInterrupt escaped run_node')
-    assert seen == [True]
-    assert code == 0
     assert signal.getsignal(signal.SIGINT) is before  # the process's handler is given back
+    return code
+
+
+def _busy() -> None:
+    for _ in range(200_000):  # bytecode, where Python's default handler would raise at once
+        pass
+
+
+@pytest.mark.parametrize('events', [True, False], ids=['events', 'single'])
+def test_a_ctrl_c_during_a_callback_lets_it_finish_and_stops_the_node(events: bool) -> None:
+    """A SIGINT's ``KeyboardInterrupt`` raised inside a callback was cut where it landed: inside rclpy's
+    pybind11 (``belief_runtime`` exited 1 with 'Unable to convert call argument'), inside rclpy's ``Future``
+    (a traceback at exit), or half-way through a node's work. Now the callback completes and the node
+    stops before the next one."""
+    calls = []
+
+    def tick() -> None:
+        calls.append('start')
+        signal.raise_signal(signal.SIGINT)  # a real SIGINT: rclpy's handler, then run_node's
+        _busy()
+        calls.append('end')
+
+    assert _spin_one_callback(tick, events) == 0
+    assert calls == ['start', 'end']  # one whole callback, then the stop
+    assert not rclpy.ok()
+
+
+def test_an_error_that_a_ctrl_c_caused_is_a_clean_stop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An error rclpy or rcl raises because of the stop (a context shut down under an entity being made) may
+    come before rclpy's signal thread has shut the context down (``rclpy.ok()`` still True here)."""
+    def tick() -> None:
+        monkeypatch.setattr(rclpy, 'ok', lambda **kwargs: True)  # the signal thread is not done yet
+        signal.raise_signal(signal.SIGINT)
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+    assert _spin_one_callback(tick) == 0
+
+
+def test_an_interruptible_block_is_cut_short_by_a_ctrl_c() -> None:
+    calls = []
+
+    def tick() -> None:
+        with node_util.interruptible():
+            signal.raise_signal(signal.SIGINT)
+            _busy()
+            calls.append('not cut short')
+        calls.append('after the block')
+
+    assert _spin_one_callback(tick) == 0
+    assert calls == []
+
+
+def test_a_ctrl_c_dropped_inside_an_interruptible_block_is_raised_as_it_ends() -> None:
+    """llvmlite's ctypes callbacks drop a ``KeyboardInterrupt`` and numba's compile goes on: the block's
+    caller must not go on as if no SIGINT came."""
+    calls = []
+
+    def tick() -> None:
+        with node_util.interruptible():
+            try:
+                signal.raise_signal(signal.SIGINT)
+                _busy()
+            except KeyboardInterrupt:  # dropped, as a ctypes callback does
+                calls.append('dropped')
+            calls.append('block went on')
+        calls.append('after the block')
+
+    assert _spin_one_callback(tick) == 0
+    assert calls == ['dropped', 'block went on']
+
+
+def test_an_interruptible_block_after_a_ctrl_c_does_not_start() -> None:
+    calls = []
+
+    def tick() -> None:
+        signal.raise_signal(signal.SIGINT)
+        _busy()
+        with node_util.interruptible():
+            calls.append('started')
+
+    assert _spin_one_callback(tick) == 0
+    assert calls == []
 
 
 def test_the_same_error_without_a_ctrl_c_is_raised() -> None:
-    from rclpy.node import Node
-
-    class Failing(Node):
-        def __init__(self) -> None:
-            super().__init__('failing')
-            self.create_timer(0.001, self.tick)
-
-        def tick(self) -> None:
-            raise RuntimeError("Unable to convert call argument '0' to Python object")
+    def tick() -> None:
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
 
     with pytest.raises(RuntimeError, match='Unable to convert'):
-        node_util.run_node(Failing, [], events=True)
+        _spin_one_callback(tick)
     assert not rclpy.ok()
