@@ -197,6 +197,7 @@ class _Sigint:
             if self._previous is not None:
                 signal.signal(signal.SIGINT, self._previous)
             self._previous = None
+            self.received = False  # (a node built later in this process, outside run_node, starts afresh)
 
     def _handle(self, signum: int, frame: object) -> None:
         self.received = True

@@ -184,3 +184,20 @@ def test_the_same_error_without_a_ctrl_c_is_raised() -> None:
     with pytest.raises(RuntimeError, match='Unable to convert'):
         _spin_one_callback(tick)
     assert not rclpy.ok()
+
+
+def test_a_ctrl_c_that_stopped_one_node_does_not_stop_the_next() -> None:
+    """A process (a test session) that builds a node after ``run_node`` stopped another must not find that
+    stop's SIGINT still recorded: the next ``interruptible()`` block runs."""
+    def tick() -> None:
+        signal.raise_signal(signal.SIGINT)
+        _busy()
+
+    assert _spin_one_callback(tick) == 0
+    ran = []
+    try:
+        with node_util.interruptible():
+            ran.append(True)
+    except KeyboardInterrupt:  # caught here, or it would stop the whole test session
+        pytest.fail("the last node's SIGINT stopped the next one's interruptible block")
+    assert ran == [True]
