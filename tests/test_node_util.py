@@ -201,3 +201,19 @@ def test_a_ctrl_c_that_stopped_one_node_does_not_stop_the_next() -> None:
     except KeyboardInterrupt:  # caught here, or it would stop the whole test session
         pytest.fail("the last node's SIGINT stopped the next one's interruptible block")
     assert ran == [True]
+
+
+def test_a_second_ctrl_c_is_a_stop_like_the_first() -> None:
+    """Under ``ros2 launch`` one Ctrl-C can reach a node twice (the terminal's and launch's): the second must
+    not cut short what the first let finish (the recorder closing its bag)."""
+    calls = []
+
+    def tick() -> None:
+        signal.raise_signal(signal.SIGINT)
+        _busy()
+        signal.raise_signal(signal.SIGINT)
+        _busy()
+        calls.append('end')
+
+    assert _spin_one_callback(tick) == 0
+    assert calls == ['end']
