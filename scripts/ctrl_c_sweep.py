@@ -9,7 +9,8 @@ random 0–0.3 s and stops it through the supervisor (SIGINT, then SIGTERM, then
 stops exited 1 with pybind11's ``RuntimeError: Unable to convert call argument '0' to Python object``, and
 with ``--single`` 2 of 60 printed a traceback from rclpy's ``Future.__del__`` (2026-12-24); for the figures
 since ``run_node`` records SIGINTs instead, see the README's *Reliability* history.
-The ROS traffic stays on this host, on a domain of its own (``ROS_DOMAIN_ID``, default 91).
+The ROS traffic stays on this host, on a domain of its own (``ROS_DOMAIN_ID``, else one from the
+process id, as the benchmarks choose).
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def main() -> int:
     from ppsr_ros.supervise import Supervisor
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', '91')
+    os.environ.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 100 + 1))  # as the benchmarks choose one
     rng = random.Random(args.seed)
     me = [sys.executable, str(Path(__file__).resolve())]
     bad = 0

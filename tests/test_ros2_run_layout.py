@@ -17,8 +17,8 @@ NODES = {'room_sim': 'room_sim', 'pen_sim': 'pen_sim', 'explorer': 'explorer', '
          'belief_runtime': 'belief_runtime'}
 TOOLS = ['ppsr']
 # a topic a node makes only once it has started: belief_runtime's configure compiles its kernels first (this
-# install's numba cache starts empty), and a SIGINT during that compile is taken only when it ends, its
-# KeyboardInterrupt dropped by llvmlite's ctypes callbacks (a fresh-clone run stopped it 10 s into the compile)
+# install's numba cache starts empty), and a SIGINT during that compile can be taken only when it ends, where
+# llvmlite's ctypes callbacks drop its KeyboardInterrupt (a fresh-clone run stopped it 10 s into the compile)
 READY = {'belief_runtime': 'action'}
 
 
